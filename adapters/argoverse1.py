@@ -1,0 +1,166 @@
+"""Argoverse 1.1 motion forecasting: our own reader (the Argoverse 1 API is not on PyPI).
+
+Layout (FORMATS.md 1.1): `<root>/{train,val,test_obs}/data/<n>.csv`, or a lone
+`<root>/data/` folder (the official forecasting sample), read as split `sample`. Maps are
+optional (`<root>/map_files/`, see `adapters.argoverse1_map`): trajectory-only work runs
+without them.
+
+Each CSV is one 5 s sequence at 10 Hz; the `AGENT` track is predicted from frames 0..19
+(frame 19 is the present) over frames 20..49. Positions are city-frame metres. Only
+centroids are given, so headings come from 0.5 s displacements (SPEC 2.2) and boxes are
+imputed as 4.5 m x 2.0 m.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from functools import cached_property
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+import pandas as pd
+
+from adapters.base import DatasetAdapter
+from bench.errors import DataFormatError, MissingDataError
+from bench.kinematics import finite_difference_state, headings_from_positions
+from bench.protocols import ARGOVERSE1, Protocol
+from bench.schema import MapGeometry, MapRef, Sample
+
+COLUMNS: Final = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
+IMPUTED_SIZE_M: Final = np.array([4.5, 2.0])
+CITIES: Final = ("PIT", "MIA")
+
+
+def read_sequence_csv(path: Path) -> pd.DataFrame:
+    """Read and validate one forecasting CSV; errors name the file and the problem."""
+    try:
+        df = pd.read_csv(path, dtype={"TRACK_ID": str, "OBJECT_TYPE": str, "CITY_NAME": str})
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError) as exc:
+        raise DataFormatError(f"malformed CSV ({exc})".splitlines()[0], dataset="argoverse1", path=path) from None
+    missing = [c for c in COLUMNS if c not in df.columns]
+    if missing:
+        raise DataFormatError(f"CSV lacks column(s) {', '.join(missing)}", dataset="argoverse1", path=path)
+    for col in ("TIMESTAMP", "X", "Y"):
+        numeric = pd.to_numeric(df[col], errors="coerce")
+        bad = numeric.isna() & df[col].notna() | df[col].isna()
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            raise DataFormatError(
+                f"non-numeric {col} {df[col].iloc[row]!r} on data row {row + 1}", dataset="argoverse1", path=path
+            )
+        df[col] = numeric.astype(np.float64)
+    if (df["OBJECT_TYPE"] == "AGENT").groupby(df["TRACK_ID"]).any().sum() != 1:
+        raise DataFormatError("expected exactly one AGENT track", dataset="argoverse1", path=path)
+    return df
+
+
+class Argoverse1Adapter(DatasetAdapter):
+    """Argoverse 1.1 forecasting sequences as agent-centric samples (one per CSV)."""
+
+    name = "argoverse1"
+    splits = ("train", "val", "test_obs", "sample")
+
+    def __init__(self, dataroot: Path | str, split: str | None = None, protocol: Protocol = ARGOVERSE1) -> None:
+        self._protocol = protocol
+        super().__init__(dataroot, split)
+        if self.split == "test_obs":
+            raise MissingDataError(
+                "test_obs has no future to score (ground truth is hidden); use train, val or sample",
+                dataset=self.name,
+                path=self.dataroot / "test_obs",
+            )
+
+    @property
+    def protocol(self) -> Protocol:
+        return self._protocol
+
+    def available_splits(self) -> tuple[str, ...]:
+        found = tuple(s for s in self.splits[:3] if (self.dataroot / s / "data").is_dir())
+        if not found and (self.dataroot / "data").is_dir():
+            return ("sample",)
+        return found
+
+    def _data_dir(self) -> Path:
+        return self.dataroot / "data" if self.split == "sample" else self.dataroot / self.split / "data"
+
+    def scene_ids(self) -> list[str]:
+        stems = [p.stem for p in self._data_dir().glob("*.csv")]
+        return sorted(stems, key=lambda s: (0, int(s), s) if s.isdigit() else (1, 0, s))
+
+    @cached_property
+    def map_dir(self) -> Path | None:
+        """`<root>/map_files` (or `<root>/../map_files`) when present."""
+        for candidate in (self.dataroot / "map_files", self.dataroot.parent / "map_files"):
+            if candidate.is_dir():
+                return candidate
+        return None
+
+    def iter_scene(self, scene_id: str) -> Iterator[Sample]:
+        path = self._data_dir() / f"{scene_id}.csv"
+        df = read_sequence_csv(path)
+        p = self.protocol
+        times = np.sort(df["TIMESTAMP"].unique())
+        needed = p.history_steps + p.future_steps
+        if times.size < needed:
+            raise DataFormatError(
+                f"{times.size} timestamps, the protocol needs {needed} ({p.history_steps} observed + {p.future_steps} future)",
+                dataset=self.name,
+                path=path,
+            )
+        frame = np.searchsorted(times, df["TIMESTAMP"].to_numpy())
+        city = str(df["CITY_NAME"].iloc[0])
+        map_ref = MapRef("argoverse1", str(self.map_dir), city) if self.map_dir is not None else None
+        h = p.history_steps
+        tracks: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
+        for track_id, rows in df.groupby("TRACK_ID", sort=True):
+            xy = np.full((times.size, 2), np.nan)
+            xy[frame[rows.index], 0] = rows["X"].to_numpy()
+            xy[frame[rows.index], 1] = rows["Y"].to_numpy()
+            tracks[str(track_id)] = (str(rows["OBJECT_TYPE"].iloc[0]), xy, ~np.isnan(xy[:, 0]))
+        agent_id = next(t for t, (kind, _, _) in tracks.items() if kind == "AGENT")
+        _, axy, avalid = tracks[agent_id]
+        if not avalid[: h + p.future_steps].all():
+            raise DataFormatError("the AGENT track has missing frames", dataset=self.name, path=path)
+        hist_xy = axy[:h]
+        heading = headings_from_positions(hist_xy, avalid[:h], p.stride_steps)
+        state = finite_difference_state(hist_xy, heading, avalid[:h], p.hz, p.stride_steps)
+        vel = np.zeros_like(hist_xy)
+        vel[1:] = np.diff(hist_xy, axis=0) * p.hz
+        others = [(t, kind, xy, valid) for t, (kind, xy, valid) in tracks.items() if t != agent_id and valid[:h].any()]
+        n_xy = np.stack([np.nan_to_num(xy[:h]) for _, _, xy, _ in others]) if others else np.zeros((0, h, 2))
+        n_valid = np.stack([valid[:h] for *_, valid in others]) if others else np.zeros((0, h), bool)
+        n_heading = np.stack([headings_from_positions(x, v, p.stride_steps) for x, v in zip(n_xy, n_valid, strict=True)]) if others else np.zeros((0, h))
+        yield Sample(
+            dataset=self.name,
+            split=self.split,
+            protocol=p.name,
+            scene_id=scene_id,
+            agent_id=agent_id,
+            frame_id=str(h - 1),
+            timestamp_s=float(times[h - 1]),
+            hz=p.hz,
+            agent_category="AGENT",
+            agent_size_m=IMPUTED_SIZE_M,
+            history_xy=hist_xy,
+            history_heading=heading,
+            history_velocity=vel,
+            history_valid=avalid[:h],
+            future_xy=axy[h : h + p.future_steps],
+            future_valid=avalid[h : h + p.future_steps],
+            speed_mps=state.speed_mps,
+            accel_mps2=state.accel_mps2,
+            yaw_rate_radps=state.yaw_rate_radps,
+            neighbour_ids=tuple(t for t, *_ in others),
+            neighbour_categories=tuple(kind for _, kind, *_ in others),
+            neighbour_xy=n_xy,
+            neighbour_heading=n_heading,
+            neighbour_valid=n_valid,
+            neighbour_size_m=np.tile(IMPUTED_SIZE_M, (len(others), 1)),
+            map_ref=map_ref,
+        )
+
+    def load_map(self, ref: MapRef) -> MapGeometry:
+        from adapters.argoverse1_map import load_city_map
+
+        return load_city_map(Path(ref.path), ref.name).geometry

@@ -1,0 +1,1 @@
+"""The embedded dataset: a generated town written in the real on-disk formats."""

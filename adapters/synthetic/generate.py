@@ -1,0 +1,63 @@
+"""Generate the embedded dataset: one town, written as nuScenes, Argoverse 1.1 and
+Argoverse 2 data that the real loaders open unmodified."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Final
+
+from adapters.synthetic.argoverse1_writer import write_argoverse1
+from adapters.synthetic.argoverse2_writer import write_argoverse2
+from adapters.synthetic.nuscenes_writer import write_nuscenes
+from adapters.synthetic.town import build_town
+
+GENERATOR_VERSION: Final = 1
+MANIFEST: Final = "trajset_embedded.json"
+
+
+def generate(out: Path, seed: int = 0) -> dict[str, object]:
+    """Write `out/{nuscenes,argoverse1,argoverse2}` and a manifest; returns the manifest.
+
+    Everything is written into a temporary sibling folder first and renamed into place,
+    so an interrupted run leaves no half-written dataset.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
+    try:
+        town = build_town()
+        manifest: dict[str, object] = {
+            "generator_version": GENERATOR_VERSION,
+            "seed": seed,
+            "nuscenes": write_nuscenes(town, tmp / "nuscenes", seed),
+            "argoverse1": write_argoverse1(town, tmp / "argoverse1", seed),
+            "argoverse2": write_argoverse2(town, tmp / "argoverse2", seed),
+        }
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return manifest
+
+
+def default_dataroot() -> Path:
+    """Cache folder of the embedded dataset (`$TRAJSET_BENCH_CACHE` or ~/.cache)."""
+    base = Path(os.environ.get("TRAJSET_BENCH_CACHE", Path.home() / ".cache" / "trajset-bench"))
+    return base / f"embedded-v{GENERATOR_VERSION}-seed0"
+
+
+def ensure_embedded(seed: int = 0) -> Path:
+    """The embedded dataroot, generated on first use."""
+    root = default_dataroot()
+    if seed:
+        root = root.with_name(root.name.replace("seed0", f"seed{seed}"))
+    if not (root / MANIFEST).is_file():
+        generate(root, seed)
+    return root

@@ -1,0 +1,184 @@
+"""The `trajset-bench` command line (also `python -m bench`).
+
+Every error a user can cause (bad path, malformed file, unknown name) is printed as one line
+naming the dataset, the file and the problem, with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from bench.errors import BenchError
+from bench.metrics import FLAVOURS
+from bench.registry import list_datasets, list_methods
+
+EXIT_USER_ERROR = 2
+
+
+def _add_dataset_options(p: argparse.ArgumentParser, required: bool = True) -> None:
+    p.add_argument("--dataset", required=required, choices=list_datasets(), help="dataset adapter")
+    p.add_argument("--dataroot", type=Path, default=None,
+                   help="dataset folder (default: the embedded dataset, generated on first use)")
+    p.add_argument("--split", default=None, help="split (default: val where present; mini_val for nuScenes v1.0-mini)")
+    p.add_argument("--version", default=None, help="nuScenes version (default: the one under the dataroot)")
+    p.add_argument("--prediction-scenes", type=Path, default=None,
+                   help="ScenarioNet only: the challenge's prediction_scenes.json, to predict only its instances")
+
+
+def _print_metrics(title: str, result: dict[str, object]) -> None:
+    print(title)
+    for key in ("dataset", "split", "protocol", "method", "flavour", "samples", "wall_s"):
+        print(f"  {key:<14} {result[key]}")
+    for k in (1, 5, 10):
+        print(f"  k={k:<3} minADE {result[f'minADE_{k}']:.4f}  minFDE {result[f'minFDE_{k}']:.4f}  "
+              f"MissRate_2m {result[f'MissRate_{k}_2']:.4f}")
+
+
+def cmd_data_generate(args: argparse.Namespace) -> int:
+    from adapters.synthetic.generate import generate
+
+    manifest = generate(args.out, seed=args.seed)
+    print(json.dumps(manifest, indent=2) if args.json else f"wrote the embedded dataset to {args.out}: {manifest}")
+    return 0
+
+
+def cmd_data_summary(args: argparse.Namespace) -> int:
+    from bench.harness import open_dataset
+
+    adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
+                           prediction_scenes=args.prediction_scenes)
+    summary = adapter.summary().as_dict()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for key, value in summary.items():
+            print(f"{key:<14} {value}")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from bench.harness import evaluate_method, evaluate_submission, open_dataset
+
+    if (args.method is None) == (args.submission is None):
+        raise BenchError("give exactly one of --method or --submission")
+    if args.dataset is None:
+        raise BenchError("--dataset is required")
+    if args.submission is not None and args.dataset != "nuscenes":
+        raise BenchError("--submission scores the nuScenes challenge format; use --dataset nuscenes", dataset=args.dataset)
+    adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
+                           prediction_scenes=args.prediction_scenes)
+    progress = not args.json and sys.stderr.isatty()
+    if args.submission is not None:
+        result = evaluate_submission(adapter, args.submission, flavour=args.flavour, progress=progress)
+    else:
+        options = {"selection": args.oracle_selection} if args.method == "physics_oracle" else {}
+        result = evaluate_method(adapter, args.method, flavour=args.flavour, seed=args.seed, progress=progress,
+                                 method_options=options)
+    out = result.as_dict()
+    if args.json:
+        print(json.dumps(out))
+    else:
+        _print_metrics("trajset-bench eval", out)
+    return 0
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from bench.tables import (
+        RESULTS_DIR,
+        build_table,
+        compare_to_paper,
+        format_rows,
+        get_table,
+        read_csv,
+        write_atomic,
+    )
+
+    spec = get_table(args.name)
+    roots: dict[str, str | None] = {}
+    for item in args.dataroot or []:
+        name, sep, path = item.partition("=")
+        if not sep:
+            raise BenchError(f"--dataroot takes DATASET=PATH, got {item!r}")
+        roots[name] = path
+    splits = {}
+    for item in args.split or []:
+        name, sep, split = item.partition("=")
+        if not sep:
+            raise BenchError(f"--split takes DATASET=SPLIT, got {item!r}")
+        splits[name] = split
+    datasets = args.datasets or [d for d in ("argoverse1", "nuscenes")]
+    rows = build_table(spec, datasets, roots, splits, seed=args.seed, progress=sys.stderr.isatty())
+    text = format_rows(spec, rows)
+    out = args.out / f"{spec.name}.csv"
+    write_atomic(out, text)
+    sys.stdout.write(text)
+    print(f"wrote {out}", file=sys.stderr)
+    if roots:
+        import csv
+        import io
+
+        problems = compare_to_paper(list(csv.DictReader(io.StringIO(text))), read_csv(RESULTS_DIR / "paper" / f"{spec.name}.csv"), spec)
+        for p in problems:
+            print(f"differs from the paper: {p}", file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for the `--help` tests)."""
+    parser = argparse.ArgumentParser(prog="trajset-bench", description=__doc__.splitlines()[0] + " Re-run the tables of "
+                                     "'Motion Prediction using Trajectory Sets and Self-Driving Domain Knowledge'.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    data = sub.add_parser("data", help="generate or inspect datasets")
+    data_sub = data.add_subparsers(dest="data_command", required=True)
+    gen = data_sub.add_parser("generate", help="write the embedded dataset (nuScenes, Argoverse 1.1, Argoverse 2 formats)")
+    gen.add_argument("--out", type=Path, required=True, help="output folder (replaced atomically)")
+    gen.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
+    gen.add_argument("--json", action="store_true", help="print the manifest as JSON")
+    gen.set_defaults(func=cmd_data_generate)
+    summ = data_sub.add_parser("summary", help="count scenes, samples and agents of a split")
+    _add_dataset_options(summ)
+    summ.add_argument("--json", action="store_true", help="print one JSON object")
+    summ.set_defaults(func=cmd_data_summary)
+
+    ev = sub.add_parser("eval", help="score a baseline or a nuScenes-format submission on a split")
+    _add_dataset_options(ev, required=False)
+    ev.add_argument("--method", choices=list_methods(), default=None, help="registered method to run")
+    ev.add_argument("--submission", type=Path, default=None,
+                    help="nuScenes prediction-challenge JSON (list of {instance, sample, prediction, probabilities})")
+    ev.add_argument("--flavour", choices=sorted(FLAVOURS), default="paper", help="metric definitions (default: paper)")
+    ev.add_argument("--oracle-selection", choices=("ade", "frobenius"), default="ade",
+                    help="physics oracle: paper's lowest-ADE rule or nuscenes-devkit's Frobenius rule")
+    ev.add_argument("--seed", type=int, default=0, help="seed passed to the method (default 0)")
+    ev.add_argument("--json", action="store_true", help="print one JSON object")
+    ev.set_defaults(func=cmd_eval)
+
+    table = sub.add_parser("table", help="regenerate a paper table as CSV")
+    table.add_argument("name", choices=("main",), help="which table (main = tab:main-results)")
+    table.add_argument("--datasets", nargs="+", choices=("argoverse1", "nuscenes", "argoverse2"), default=None,
+                       help="dataset blocks to compute (default: argoverse1 nuscenes)")
+    table.add_argument("--dataroot", action="append", metavar="DATASET=PATH",
+                       help="real data for a block (repeatable); blocks without one use the embedded dataset")
+    table.add_argument("--split", action="append", metavar="DATASET=SPLIT", help="override a block's split (repeatable)")
+    table.add_argument("--out", type=Path, default=Path("results/embedded"), help="output folder (default results/embedded)")
+    table.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    table.set_defaults(func=cmd_table)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except BenchError as exc:
+        print(f"trajset-bench: error: {exc.one_line()}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("trajset-bench: interrupted", file=sys.stderr)
+        return 130

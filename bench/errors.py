@@ -1,0 +1,52 @@
+"""Errors that the CLI turns into a one-line message and exit status 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class BenchError(Exception):
+    """A user-facing error: bad input, missing file, unknown name.
+
+    The message always names the dataset (when known), the file (when known) and the problem,
+    so that `trajset-bench` can print it on one line without a traceback.
+    """
+
+    def __init__(self, problem: str, *, dataset: str | None = None, path: Path | str | None = None):
+        self.problem = problem
+        self.dataset = dataset
+        self.path = None if path is None else str(path)
+        super().__init__(self.one_line())
+
+    def one_line(self) -> str:
+        parts = []
+        if self.dataset:
+            parts.append(f"[{self.dataset}]")
+        if self.path:
+            parts.append(f"{self.path}:")
+        parts.append(self.problem)
+        return " ".join(parts).replace("\n", " ")
+
+
+class DataFormatError(BenchError):
+    """A data file exists but is truncated, malformed or has values of the wrong type."""
+
+
+class MissingDataError(BenchError):
+    """A dataroot, version, split or file that is needed does not exist."""
+
+
+class MissingMapError(MissingDataError):
+    """A map file is needed (raster, DAC, labels) but is absent."""
+
+
+class UnsafePickleError(DataFormatError):
+    """A pickle references something beyond numpy and builtins and was refused unrun."""
+
+
+class UnknownNameError(BenchError):
+    """An unknown method, dataset, split or flavour name."""
+
+
+class SubmissionError(BenchError):
+    """A prediction submission has wrong shapes, NaNs or bad probabilities."""

@@ -1,0 +1,54 @@
+"""The contract every registered method (baselines included) honours."""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import ClassVar, Self
+
+import numpy as np
+
+from bench.protocols import Protocol
+from bench.schema import Sample
+from bench.typing import NDArrayFloat
+
+
+@dataclass(frozen=True)
+class PredictionBatch:
+    """Predictions for B samples.
+
+    Attributes:
+        trajectories: (B, K, T, 2) global-frame positions, metres, for the T future frames.
+        probabilities: (B, K) mode probabilities; each row sums to 1.
+    """
+
+    trajectories: NDArrayFloat
+    probabilities: NDArrayFloat
+
+    def __post_init__(self) -> None:
+        t, p = np.asarray(self.trajectories), np.asarray(self.probabilities)
+        if t.ndim != 4 or t.shape[-1] != 2 or p.shape != t.shape[:2]:
+            raise ValueError(f"PredictionBatch: expected (B, K, T, 2) and (B, K), got {t.shape} and {p.shape}")
+
+
+class Method(abc.ABC):
+    """A prediction method.
+
+    `__init__` stores configuration only; `fit` learns from training samples and returns
+    self; `predict` maps samples to a `PredictionBatch` without mutating them.
+    """
+
+    name: ClassVar[str]
+
+    def __init__(self, protocol: Protocol, *, seed: int = 0) -> None:
+        self.protocol = protocol
+        self.seed = seed
+
+    def fit(self, samples: Iterable[Sample]) -> Self:  # noqa: ARG002 - baselines learn nothing
+        """Learn from training samples (baselines: nothing)."""
+        return self
+
+    @abc.abstractmethod
+    def predict(self, samples: Sequence[Sample]) -> PredictionBatch:
+        """Predict the protocol's future frames for each sample."""

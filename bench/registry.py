@@ -1,0 +1,54 @@
+"""Explicit, lazily resolved registries: name -> "module:object".
+
+A table that uses only baselines never imports torch; an unknown name lists the known
+ones. Adding a method is one module plus one line in `METHODS`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any, Final
+
+from bench.errors import UnknownNameError
+
+DATASETS: Final[dict[str, str]] = {
+    "nuscenes": "adapters.nuscenes:NuScenesAdapter",
+    "argoverse1": "adapters.argoverse1:Argoverse1Adapter",
+    "argoverse2": "adapters.argoverse2:Argoverse2Adapter",
+    "scenarionet": "adapters.scenarionet:ScenarioNetAdapter",
+}
+
+METHODS: Final[dict[str, str]] = {
+    "cv": "baselines.constant_velocity:ConstantVelocity",
+    "physics_oracle": "baselines.physics_oracle:PhysicsOracle",
+}
+
+
+def resolve(table: dict[str, str], name: str, kind: str) -> Any:
+    """Import and return the object registered under `name` in `table`."""
+    try:
+        target = table[name]
+    except KeyError:
+        raise UnknownNameError(f"unknown {kind} {name!r}; known: {', '.join(sorted(table))}") from None
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def get_dataset(name: str) -> Any:
+    """The adapter class registered as `name`."""
+    return resolve(DATASETS, name, "dataset")
+
+
+def get_method(name: str) -> Any:
+    """The method class registered as `name`."""
+    return resolve(METHODS, name, "method")
+
+
+def list_methods() -> list[str]:
+    """Registered method names, sorted."""
+    return sorted(METHODS)
+
+
+def list_datasets() -> list[str]:
+    """Registered dataset names, sorted."""
+    return sorted(DATASETS)

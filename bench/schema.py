@@ -1,0 +1,210 @@
+"""The common, agent-centric scene schema every adapter normalises into.
+
+Frames and units: positions are metres in the dataset's global (city) frame unless a name
+says `agent`; headings and yaws are radians counter-clockwise from global +x; velocities are
+m/s in the global frame; times are seconds. Trajectory arrays run oldest first; the last
+history frame is the present. Arrays are float64, contiguous and read-only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bench.geometry import agent_to_global, global_to_agent
+from bench.typing import NDArrayBool, NDArrayFloat
+
+
+def _frozen(array: Any, dtype: Any, shape: tuple[int | None, ...], what: str) -> Any:
+    out = np.ascontiguousarray(array, dtype=dtype)
+    if out.ndim != len(shape) or any(e is not None and e != a for e, a in zip(shape, out.shape, strict=True)):
+        want = "(" + ", ".join("*" if e is None else str(e) for e in shape) + ")"
+        raise ValueError(f"{what}: expected shape {want}, got {out.shape}")
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class MapRef:
+    """Where a sample's map lives; resolved lazily by `adapters.maps.load_map`.
+
+    Attributes:
+        kind: loader name (`nuscenes`, `argoverse1`, `argoverse2`, `scenarionet`).
+        path: file or folder the loader reads.
+        name: map / city name inside that path (e.g. `boston-seaport`, `PIT`).
+    """
+
+    kind: str
+    path: str
+    name: str
+
+
+@dataclass(frozen=True)
+class MapGeometry:
+    """Vector map around a sample, global frame, metres.
+
+    Attributes:
+        drivable_areas: polygons, each (P, 2), exterior ring (not closed).
+        lane_centerlines: polylines, each (L, 2), ordered in the driving direction.
+        crossings: pedestrian-crossing polygons, each (P, 2).
+    """
+
+    drivable_areas: tuple[NDArrayFloat, ...] = ()
+    lane_centerlines: tuple[NDArrayFloat, ...] = ()
+    crossings: tuple[NDArrayFloat, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("drivable_areas", "lane_centerlines", "crossings"):
+            arrays = tuple(
+                _frozen(a, np.float64, (None, 2), f"MapGeometry.{name}[{i}]")
+                for i, a in enumerate(getattr(self, name))
+            )
+            object.__setattr__(self, name, arrays)
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One prediction instance: one agent at one present time.
+
+    Attributes:
+        dataset: adapter name (`nuscenes`, `argoverse1`, `argoverse2`, `scenarionet`).
+        split: split the sample came from.
+        protocol: name of the `bench.protocols.Protocol` used to cut it.
+        scene_id: scene / sequence / scenario / log id.
+        agent_id: instance token / track id of the predicted agent.
+        frame_id: id of the present frame (nuScenes sample token, AV timestep id).
+        timestamp_s: time of the present frame, seconds.
+        hz: frame rate of history and future, Hz.
+        agent_category: dataset category string of the agent.
+        agent_size_m: (2,) length, width in metres (imputed where the dataset has none).
+        history_xy: (H, 2) global positions, oldest first, last = present.
+        history_heading: (H,) heading, radians.
+        history_velocity: (H, 2) velocity, m/s, global frame.
+        history_valid: (H,) which history frames were observed.
+        future_xy: (T, 2) global ground-truth positions after the present.
+        future_valid: (T,) which future frames were observed.
+        speed_mps: present speed, m/s.
+        accel_mps2: present longitudinal acceleration, m/s^2.
+        yaw_rate_radps: present yaw rate, rad/s.
+        neighbour_ids: (M,) ids of the other agents.
+        neighbour_categories: (M,) their categories.
+        neighbour_xy: (M, H, 2) their global positions on the history frames.
+        neighbour_heading: (M, H) their headings, radians.
+        neighbour_valid: (M, H) which of their frames were observed.
+        neighbour_size_m: (M, 2) length, width in metres.
+        map_ref: where the map is, or None when the dataset has no map for this sample.
+    """
+
+    dataset: str
+    split: str
+    protocol: str
+    scene_id: str
+    agent_id: str
+    frame_id: str
+    timestamp_s: float
+    hz: float
+    agent_category: str
+    agent_size_m: NDArrayFloat
+    history_xy: NDArrayFloat
+    history_heading: NDArrayFloat
+    history_velocity: NDArrayFloat
+    history_valid: NDArrayBool
+    future_xy: NDArrayFloat
+    future_valid: NDArrayBool
+    speed_mps: float
+    accel_mps2: float
+    yaw_rate_radps: float
+    neighbour_ids: tuple[str, ...] = ()
+    neighbour_categories: tuple[str, ...] = ()
+    neighbour_xy: NDArrayFloat = field(default_factory=lambda: np.zeros((0, 1, 2)))
+    neighbour_heading: NDArrayFloat = field(default_factory=lambda: np.zeros((0, 1)))
+    neighbour_valid: NDArrayBool = field(default_factory=lambda: np.zeros((0, 1), dtype=bool))
+    neighbour_size_m: NDArrayFloat = field(default_factory=lambda: np.zeros((0, 2)))
+    map_ref: MapRef | None = None
+
+    def __post_init__(self) -> None:
+        where = f"Sample({self.dataset}/{self.scene_id}/{self.agent_id}@{self.frame_id})"
+        hist = np.asarray(self.history_xy).shape[0] if np.ndim(self.history_xy) == 2 else -1
+        fut = np.asarray(self.future_xy).shape[0] if np.ndim(self.future_xy) == 2 else -1
+        m = len(self.neighbour_ids)
+        setters: dict[str, Any] = {
+            "agent_size_m": _frozen(self.agent_size_m, np.float64, (2,), f"{where}.agent_size_m"),
+            "history_xy": _frozen(self.history_xy, np.float64, (hist, 2), f"{where}.history_xy"),
+            "history_heading": _frozen(self.history_heading, np.float64, (hist,), f"{where}.history_heading"),
+            "history_velocity": _frozen(self.history_velocity, np.float64, (hist, 2), f"{where}.history_velocity"),
+            "history_valid": _frozen(self.history_valid, np.bool_, (hist,), f"{where}.history_valid"),
+            "future_xy": _frozen(self.future_xy, np.float64, (fut, 2), f"{where}.future_xy"),
+            "future_valid": _frozen(self.future_valid, np.bool_, (fut,), f"{where}.future_valid"),
+        }
+        if m == 0:
+            setters["neighbour_xy"] = _frozen(np.zeros((0, hist, 2)), np.float64, (0, hist, 2), where)
+            setters["neighbour_heading"] = _frozen(np.zeros((0, hist)), np.float64, (0, hist), where)
+            setters["neighbour_valid"] = _frozen(np.zeros((0, hist), bool), np.bool_, (0, hist), where)
+            setters["neighbour_size_m"] = _frozen(np.zeros((0, 2)), np.float64, (0, 2), where)
+        else:
+            setters["neighbour_xy"] = _frozen(self.neighbour_xy, np.float64, (m, hist, 2), f"{where}.neighbour_xy")
+            setters["neighbour_heading"] = _frozen(self.neighbour_heading, np.float64, (m, hist), f"{where}.neighbour_heading")
+            setters["neighbour_valid"] = _frozen(self.neighbour_valid, np.bool_, (m, hist), f"{where}.neighbour_valid")
+            setters["neighbour_size_m"] = _frozen(self.neighbour_size_m, np.float64, (m, 2), f"{where}.neighbour_size_m")
+        if len(self.neighbour_categories) != m:
+            raise ValueError(f"{where}: {m} neighbour ids but {len(self.neighbour_categories)} categories")
+        if hist < 1 or fut < 0:
+            raise ValueError(f"{where}: history must have at least the present frame")
+        if not setters["history_valid"][-1]:
+            raise ValueError(f"{where}: the present frame (last history frame) must be valid")
+        for name, value in setters.items():
+            object.__setattr__(self, name, value)
+        for name in ("timestamp_s", "hz", "speed_mps", "accel_mps2", "yaw_rate_radps"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    @property
+    def key(self) -> str:
+        """`{agent_id}_{frame_id}`, the nuScenes prediction-challenge instance key."""
+        return f"{self.agent_id}_{self.frame_id}"
+
+    @property
+    def present_xy(self) -> NDArrayFloat:
+        """(2,) global position at the present frame."""
+        return np.asarray(self.history_xy[-1])
+
+    @property
+    def present_yaw(self) -> float:
+        """Heading at the present frame, radians (defines the agent frame)."""
+        return float(self.history_heading[-1])
+
+    def to_agent(self, points_xy: NDArrayFloat) -> NDArrayFloat:
+        """(..., 2) global points to this sample's agent frame (heading along +y)."""
+        return global_to_agent(points_xy, self.present_xy, self.present_yaw)
+
+    def to_global(self, points_xy: NDArrayFloat) -> NDArrayFloat:
+        """(..., 2) agent-frame points to the global frame."""
+        return agent_to_global(points_xy, self.present_xy, self.present_yaw)
+
+    @property
+    def future_agent_xy(self) -> NDArrayFloat:
+        """(T, 2) ground-truth future in the agent frame."""
+        return self.to_agent(self.future_xy)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """A multimodal prediction for one sample.
+
+    Attributes:
+        trajectories_xy: (K, T, 2) global-frame positions for the T future frames.
+        probabilities: (K,) mode probabilities, summing to 1.
+    """
+
+    trajectories_xy: NDArrayFloat
+    probabilities: NDArrayFloat
+
+    def __post_init__(self) -> None:
+        traj = np.ascontiguousarray(self.trajectories_xy, dtype=np.float64)
+        if traj.ndim != 3 or traj.shape[-1] != 2:
+            raise ValueError(f"Prediction.trajectories_xy: expected (K, T, 2), got {traj.shape}")
+        probs = _frozen(self.probabilities, np.float64, (traj.shape[0],), "Prediction.probabilities")
+        traj.setflags(write=False)
+        object.__setattr__(self, "trajectories_xy", traj)
+        object.__setattr__(self, "probabilities", probs)
