@@ -26,6 +26,7 @@ from bench.errors import DataFormatError, MissingDataError
 from bench.kinematics import finite_difference_state, headings_from_positions
 from bench.protocols import ARGOVERSE1, Protocol
 from bench.schema import MapGeometry, MapRef, Sample
+from bench.typing import NDArrayAny
 
 COLUMNS: Final = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
 IMPUTED_SIZE_M: Final = np.array([4.5, 2.0])
@@ -112,7 +113,7 @@ class Argoverse1Adapter(DatasetAdapter):
         city = str(df["CITY_NAME"].iloc[0])
         map_ref = MapRef("argoverse1", str(self.map_dir), city) if self.map_dir is not None else None
         h = p.history_steps
-        tracks: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
+        tracks: dict[str, tuple[str, NDArrayAny, NDArrayAny]] = {}
         for track_id, rows in df.groupby("TRACK_ID", sort=True):
             xy = np.full((times.size, 2), np.nan)
             xy[frame[rows.index], 0] = rows["X"].to_numpy()

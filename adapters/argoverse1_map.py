@@ -20,7 +20,7 @@ import numpy as np
 from bench.drivable import DrivableRaster
 from bench.errors import DataFormatError, MissingMapError
 from bench.schema import MapGeometry
-from bench.typing import NDArrayFloat
+from bench.typing import NDArrayAny, NDArrayFloat
 
 CITY_IDS: Final = {"PIT": 10314, "MIA": 10316}
 RASTER_DATE: Final = "2019_05_28"
@@ -69,9 +69,9 @@ def _require(path: Path, city: str) -> Path:
     return path
 
 
-def _load_npy(path: Path, city: str) -> np.ndarray:
+def _load_npy(path: Path, city: str) -> NDArrayAny:
     try:
-        return np.load(_require(path, city), allow_pickle=False)
+        return np.asarray(np.load(_require(path, city), allow_pickle=False))
     except (ValueError, OSError, EOFError) as exc:
         raise DataFormatError(f"not a readable .npy array ({exc})", dataset="argoverse1", path=path) from None
 

@@ -28,6 +28,7 @@ from bench.errors import DataFormatError, MissingDataError, MissingMapError
 from bench.kinematics import MOVING_DISPLACEMENT_M, finite_difference_state
 from bench.protocols import ARGOVERSE2, AV2_SENSOR_AV1_WINDOW, Protocol
 from bench.schema import MapGeometry, MapRef, Sample
+from bench.typing import NDArrayAny
 
 VEHICLE_CATEGORIES: Final = frozenset(
     {"REGULAR_VEHICLE", "LARGE_VEHICLE", "BUS", "BOX_TRUCK", "TRUCK", "TRUCK_CAB", "VEHICULAR_TRAILER",
@@ -102,7 +103,7 @@ class Argoverse2Adapter(DatasetAdapter):
         h, t = p.history_steps, p.future_steps
         n_steps = h + t
 
-        def dense(track: object) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        def dense(track: object) -> tuple[NDArrayAny, NDArrayAny, NDArrayAny, NDArrayAny]:
             xy = np.zeros((n_steps, 2))
             heading = np.zeros(n_steps)
             vel = np.zeros((n_steps, 2))
@@ -258,7 +259,7 @@ def load_av2_map(path: Path) -> MapGeometry:
             raise MissingMapError("map file is missing", dataset="argoverse2", path=path)
         loader = lambda: ArgoverseStaticMap.from_json(path)  # noqa: E731
     try:
-        static_map = loader()
+        static_map = loader()  # type: ignore[no-untyped-call]
     except Exception as exc:  # noqa: BLE001 - av2 raises KeyError/ValueError/JSONDecodeError for bad maps
         raise DataFormatError(f"unreadable map ({type(exc).__name__}: {exc})".splitlines()[0], dataset="argoverse2", path=path) from None
     return MapGeometry(

@@ -24,6 +24,7 @@ from bench.errors import DataFormatError, MissingDataError, MissingMapError, Unk
 from bench.geometry import quaternion_yaw
 from bench.protocols import NUSCENES_CHALLENGE, Protocol
 from bench.schema import MapGeometry, MapRef, Sample
+from bench.typing import NDArrayAny
 
 TABLES: Final = (
     "category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose",
@@ -203,7 +204,7 @@ class NuScenesAdapter(DatasetAdapter):
         return out
 
     @staticmethod
-    def _pad(records: list[dict[str, Any]], steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _pad(records: list[dict[str, Any]], steps: int) -> tuple[NDArrayAny, NDArrayAny, NDArrayAny]:
         xy = np.zeros((steps, 2))
         heading = np.zeros(steps)
         valid = np.zeros(steps, bool)
@@ -230,7 +231,7 @@ def load_nuscenes_map(dataroot: Path, map_name: str) -> MapGeometry:
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise DataFormatError(f"malformed map expansion ({type(exc).__name__}: {exc})", dataset="nuscenes", path=path) from None
 
-    def rings(polygon_tokens: list[str]) -> list[np.ndarray]:
+    def rings(polygon_tokens: list[str]) -> list[NDArrayAny]:
         out = []
         for tok in polygon_tokens:
             poly = nmap.extract_polygon(tok)

@@ -63,7 +63,7 @@ def safe_load_pickle(path: Path | str, *, dataset: str | None = None) -> Any:
         raise MissingDataError("file does not exist", dataset=dataset, path=p)
     try:
         with p.open("rb") as fh:
-            return _RestrictedUnpickler(fh, str(p), dataset).load()  # type: ignore[arg-type]
+            return _RestrictedUnpickler(fh, str(p), dataset).load()
     except UnsafePickleError:
         raise
     except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError) as exc:

@@ -16,6 +16,7 @@ from bench.errors import MissingDataError, SubmissionError
 from bench.metrics import DEFAULT_KS, per_sample_displacement
 from bench.registry import get_dataset, get_method
 from bench.schema import Sample
+from bench.typing import NDArrayAny
 
 EMBEDDED_DATASETS = ("nuscenes", "argoverse1", "argoverse2")
 BATCH_SIZE = 256
@@ -90,7 +91,7 @@ class EvalResult:
         return out
 
 
-def _means(chunks: list[dict[str, np.ndarray]], n: int) -> dict[str, float]:
+def _means(chunks: list[dict[str, NDArrayAny]], n: int) -> dict[str, float]:
     if n == 0:
         raise MissingDataError("no samples to evaluate in this split")
     out = {k: float(np.concatenate([c[k] for c in chunks]).mean()) for k in chunks[0]}
@@ -125,9 +126,9 @@ def evaluate_method(
 MAX_SUBMISSION_MODES = 25  # nuscenes-devkit's limit per prediction
 
 
-def load_submission(path: Path, future_steps: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def load_submission(path: Path, future_steps: int) -> dict[str, tuple[NDArrayAny, NDArrayAny]]:
     """Read a nuScenes-challenge submission: `{instance}_{sample}` -> ((K, T, 2), (K,))."""
-    where = {"dataset": "nuscenes", "path": path}
+    where: dict[str, Any] = {"dataset": "nuscenes", "path": path}
     if not path.is_file():
         raise MissingDataError("submission file does not exist", **where)
     try:
@@ -136,7 +137,7 @@ def load_submission(path: Path, future_steps: int) -> dict[str, tuple[np.ndarray
         raise SubmissionError(f"malformed JSON ({exc})", **where) from None
     if not isinstance(records, list):
         raise SubmissionError("expected a JSON list of predictions", **where)
-    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    out: dict[str, tuple[NDArrayAny, NDArrayAny]] = {}
     for i, rec in enumerate(records):
         if not isinstance(rec, dict) or not {"instance", "sample", "prediction", "probabilities"} <= set(rec):
             raise SubmissionError(f"entry {i} lacks instance/sample/prediction/probabilities", **where)

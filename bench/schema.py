@@ -20,7 +20,7 @@ from bench.typing import NDArrayBool, NDArrayFloat
 def _frozen(array: Any, dtype: Any, shape: tuple[int | None, ...], what: str) -> Any:
     out = np.ascontiguousarray(array, dtype=dtype)
     if out.ndim != len(shape) or any(e is not None and e != a for e, a in zip(shape, out.shape, strict=True)):
-        want = "(" + ", ".join("*" if e is None else str(e) for e in shape) + ")"
+        want = str(tuple("*" if e is None else e for e in shape)).replace("'", "")
         raise ValueError(f"{what}: expected shape {want}, got {out.shape}")
     out.setflags(write=False)
     return out

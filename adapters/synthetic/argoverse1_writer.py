@@ -126,8 +126,8 @@ def write_map_files(town: Town, map_dir: Path) -> None:
         margin = 20.0
         x0, y0 = np.floor(xmin + offset[0] - margin), np.floor(ymin + offset[1] - margin)
         w, h = int(np.ceil(xmax - xmin + 2 * margin)) + 1, int(np.ceil(ymax - ymin + 2 * margin)) + 1
-        u, v = np.meshgrid(np.arange(w), np.arange(h))
-        mask = contains_xy(union, (u + x0 - offset[0]).ravel(), (v + y0 - offset[1]).ravel()).reshape(h, w)
+        cols, rows = np.meshgrid(np.arange(w), np.arange(h))
+        mask = contains_xy(union, (cols + x0 - offset[0]).ravel(), (rows + y0 - offset[1]).ravel()).reshape(h, w)
         se2 = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
         cid = CITY_IDS[city]
         np.save(drivable_raster_path(map_dir, city), mask.astype(np.uint8))

@@ -16,6 +16,7 @@ from adapters.synthetic.common import uuid_like, write_text
 from adapters.synthetic.simulate import simulate_episode
 from adapters.synthetic.town import Town
 from bench.kinematics import MOVING_DISPLACEMENT_M
+from bench.typing import NDArrayAny
 
 SCENARIO_STEPS: Final = 110
 OBSERVED_STEPS: Final = 50
@@ -26,7 +27,7 @@ START_NS: Final = 315_986_559_459_579_008
 CITY_OFFSET_M: Final = np.array([1200.0, 3400.0])
 
 
-def _points(xy: np.ndarray) -> list[dict[str, float]]:
+def _points(xy: NDArrayAny) -> list[dict[str, float]]:
     return [{"x": float(x), "y": float(y), "z": 0.0} for x, y in xy]
 
 
@@ -35,7 +36,7 @@ class _MapFragments:
     scenario's local map is a join of strings rather than a fresh encode."""
 
     def __init__(self, town: Town) -> None:
-        self.lanes: list[tuple[np.ndarray, str]] = []
+        self.lanes: list[tuple[NDArrayAny, str]] = []
         for lid, lane in sorted(town.lanes.items()):
             left, right = lane.boundaries()
             step = max(1, len(left) // 10) if lane.turn == "NONE" else 2
@@ -56,10 +57,10 @@ class _MapFragments:
                                                                "edge2": _points(c[[3, 2]] + CITY_OFFSET_M)}, separators=(",", ":")))
                           for i, c in enumerate(town.crossings)]
 
-    def local_map(self, centre: np.ndarray) -> str:
+    def local_map(self, centre: NDArrayAny) -> str:
         """The JSON text of the map within `MAP_RADIUS_M` of `centre` (town frame)."""
 
-        def near(items: list[tuple[np.ndarray, str]]) -> str:
+        def near(items: list[tuple[NDArrayAny, str]]) -> str:
             return ",".join(text for pts, text in items if np.min(np.linalg.norm(pts - centre, axis=1)) <= MAP_RADIUS_M)
 
         return f'{{"lane_segments":{{{near(self.lanes)}}},"drivable_areas":{{{near(self.areas)}}},"pedestrian_crossings":{{{near(self.crossings)}}}}}'

@@ -18,6 +18,7 @@ from adapters.synthetic.simulate import SIM_HZ, Track, simulate_episode
 from adapters.synthetic.town import Town
 from bench.geometry import yaw_to_quaternion
 from bench.kinematics import MOVING_DISPLACEMENT_M
+from bench.typing import NDArrayAny
 
 NUSCENES_OFFSET_M: Final = np.array([300.0, 300.0])
 MAP_NAMES: Final = ("singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport")
@@ -35,7 +36,7 @@ def _map_expansion(town: Town, map_name: str) -> dict[str, Any]:
     nodes: list[dict[str, Any]] = []
     polygons: list[dict[str, Any]] = []
 
-    def polygon(ring: np.ndarray, kind: str) -> str:
+    def polygon(ring: NDArrayAny, kind: str) -> str:
         tokens = []
         for x, y in ring + NUSCENES_OFFSET_M:
             t = token(map_name, "node", len(nodes))
@@ -49,7 +50,7 @@ def _map_expansion(town: Town, map_name: str) -> dict[str, Any]:
     lanes, connectors, arclines, connectivity = [], [], {}, {}
     for lid, lane in sorted(town.lanes.items()):
         lt = token(map_name, "lane", lid)
-        rec = {"token": lt, "polygon_token": polygon(lane.polygon(), "lane")}
+        rec: dict[str, Any] = {"token": lt, "polygon_token": polygon(lane.polygon(), "lane")}
         if lane.is_connector:
             connectors.append(rec)
         else:
@@ -133,7 +134,7 @@ def write_nuscenes(town: Town, out: Path, seed: int) -> dict[str, int]:
     return counts
 
 
-def _write_track(tables: dict[str, list[dict[str, Any]]], categories: dict[str, str], tr: Track, frames: np.ndarray,
+def _write_track(tables: dict[str, list[dict[str, Any]]], categories: dict[str, str], tr: Track, frames: NDArrayAny,
                  sample_tokens: list[str], seed: int, scene: str) -> list[str]:
     valid = tr.valid[frames]
     if valid.sum() < 2:

@@ -56,7 +56,6 @@ def _route(town: Town, rng: np.random.Generator, start_lane: int, min_length_m: 
         if not changed and neighbour is not None and lane.length_m > 60 and rng.random() < 0.3:
             other = town.lanes[neighbour].points
             n = min(len(pts), len(other))
-            beta = np.zeros(n)
             i0 = int(rng.integers(n // 5, n // 2))
             span = int(rng.integers(40, 70))  # 20-35 m at 0.5 m spacing
             ramp = np.clip((np.arange(n) - i0) / span, 0.0, 1.0)
@@ -81,8 +80,8 @@ def _speed_limits(path: NDArrayFloat, cruise: float) -> NDArrayFloat:
     # Backward pass: brake early enough to reach each limit.
     ds = np.r_[np.hypot(*np.diff(path, axis=0).T), 0.0]
     for i in range(len(limit) - 2, -1, -1):
-        limit[i] = min(limit[i], np.sqrt(limit[i + 1] ** 2 + 2 * MAX_DECEL * ds[i]))
-    return limit
+        limit[i] = min(float(limit[i]), float(np.sqrt(limit[i + 1] ** 2 + 2 * MAX_DECEL * ds[i])))
+    return np.asarray(limit, dtype=np.float64)
 
 
 def simulate_episode(town: Town, rng: np.random.Generator, duration_s: float, n_vehicles: int, first_id: int = 1) -> list[Track]:
@@ -100,8 +99,8 @@ def simulate_episode(town: Town, rng: np.random.Generator, duration_s: float, n_
         s_path = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path, axis=0).T))]
         limits = _speed_limits(path, cruise)
         t0 = int(rng.integers(0, frames // 2)) if enters_later else 0
-        s = 0.0 if enters_later else float(rng.uniform(0.0, min(40.0, s_path[-1] / 3)))
-        speed = float(min(cruise, np.interp(s, s_path, limits)) * rng.uniform(0.6, 1.0))
+        s = 0.0 if enters_later else float(rng.uniform(0.0, min(40.0, float(s_path[-1]) / 3)))
+        speed = min(cruise, float(np.interp(s, s_path, limits))) * float(rng.uniform(0.6, 1.0))
         stop_at = float(rng.uniform(1.0, duration_s)) if rng.random() < 0.35 else np.inf
         stop_for = float(rng.uniform(1.0, 4.0))
         xy = np.zeros((frames, 2))

@@ -105,7 +105,7 @@ def _arc(p0: NDArrayFloat, yaw0: float, radius: float, sign: int) -> NDArrayFloa
     n = max(3, int(np.ceil(radius * np.pi / 2 / RESOLUTION_M)) + 1)
     start = yaw0 - sign * np.pi / 2
     ang = start + sign * np.linspace(0, np.pi / 2, n)
-    return centre + radius * np.stack([np.cos(ang), np.sin(ang)], 1)
+    return np.asarray(centre + radius * np.stack([np.cos(ang), np.sin(ang)], 1), dtype=np.float64)
 
 
 def build_town() -> Town:
