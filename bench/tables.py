@@ -18,7 +18,16 @@ from typing import Any, Final
 
 from bench.errors import DataFormatError, MissingDataError, UnknownNameError
 
-RESULTS_DIR: Final = Path(__file__).resolve().parent.parent / "results"
+def _results_dir() -> Path:
+    """`$TRAJSET_RESULTS_DIR`, else the checkout's `results/` (source or editable install),
+    else `./results`."""
+    if env := os.environ.get("TRAJSET_RESULTS_DIR"):
+        return Path(env)
+    beside = Path(__file__).resolve().parent.parent / "results"
+    return beside if beside.is_dir() else Path.cwd() / "results"
+
+
+RESULTS_DIR: Final = _results_dir()
 FLOAT_FORMAT: Final = "{:.4f}"
 
 
