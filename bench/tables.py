@@ -18,6 +18,7 @@ from typing import Any, Final
 
 from bench.errors import DataFormatError, MissingDataError, UnknownNameError
 
+
 def _results_dir() -> Path:
     """`$TRAJSET_RESULTS_DIR`, else the checkout's `results/` (source or editable install),
     else `./results`."""
