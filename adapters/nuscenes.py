@@ -123,17 +123,15 @@ class NuScenesAdapter(DatasetAdapter):
         except (AttributeError, TypeError) as exc:
             raise DataFormatError(f"expected {{scene_name: [tokens]}} ({exc})", dataset=self.name, path=path) from None
 
-    def _scene_of(self) -> dict[str, list[str]]:
+    @cached_property
+    def _grouped(self) -> dict[str, list[str]]:
+        """Split tokens grouped by scene name, scenes in first-appearance order."""
         grouped: dict[str, list[str]] = {}
         for token in self.tokens:
             sample = token.split("_", 1)[1]
             scene = self.helper.data.get("scene", self.helper.data.get("sample", sample)["scene_token"])["name"]
             grouped.setdefault(scene, []).append(token)
         return grouped
-
-    @cached_property
-    def _grouped(self) -> dict[str, list[str]]:
-        return self._scene_of()
 
     def scene_ids(self) -> list[str]:
         return list(self._grouped)

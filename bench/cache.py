@@ -5,8 +5,6 @@ unicode. Written atomically; read back lazily in the original order."""
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from collections.abc import Iterable, Iterator
 from dataclasses import fields
@@ -15,6 +13,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from bench.atomic import atomic_path
 from bench.errors import DataFormatError, MissingDataError
 from bench.schema import MapRef, Sample
 
@@ -42,11 +41,8 @@ def write_cache(samples: Iterable[Sample], path: Path) -> int:
     arrays["neighbour_ids"] = np.array([i for s in items for i in s.neighbour_ids], dtype=str)
     arrays["neighbour_categories"] = np.array([c for s in items for c in s.neighbour_categories], dtype=str)
     arrays["map_refs"] = np.array([json.dumps(None if s.map_ref is None else s.map_ref.__dict__) for s in items])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.npz")
-    os.close(fd)
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".tmp.npz") as tmp:
+        np.savez_compressed(tmp, **arrays)
     return len(items)
 
 

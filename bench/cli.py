@@ -88,6 +88,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_table(args: argparse.Namespace) -> int:
     from bench.tables import (
+        DEFAULT_DATASETS,
         RESULTS_DIR,
         build_table,
         compare_to_paper,
@@ -110,7 +111,7 @@ def cmd_table(args: argparse.Namespace) -> int:
         if not sep:
             raise BenchError(f"--split takes DATASET=SPLIT, got {item!r}")
         splits[name] = split
-    datasets = args.datasets or [d for d in ("argoverse1", "nuscenes")]
+    datasets = args.datasets or list(DEFAULT_DATASETS)
     rows = build_table(spec, datasets, roots, splits, seed=args.seed, progress=sys.stderr.isatty())
     text = format_rows(spec, rows)
     out = args.out / f"{spec.name}.csv"

@@ -10,12 +10,12 @@ from __future__ import annotations
 import csv
 import io
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
+from bench.atomic import write_text_atomic
 from bench.errors import DataFormatError, MissingDataError, UnknownNameError
 
 
@@ -150,11 +150,7 @@ def format_rows(spec: TableSpec, rows: Sequence[dict[str, Any]]) -> str:
 
 def write_atomic(path: Path, text: str) -> None:
     """Write `text` to `path` via a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    write_text_atomic(path, text)
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

@@ -3,8 +3,6 @@ under `{train,val}/data/` and `map_files/` for both cities (the API loads PIT an
 
 from __future__ import annotations
 
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Final
@@ -23,6 +21,7 @@ from adapters.argoverse1_map import (
 from adapters.synthetic.common import write_json
 from adapters.synthetic.simulate import SIM_HZ, simulate_episode
 from adapters.synthetic.town import Town
+from bench.atomic import atomic_path
 from bench.kinematics import MOVING_DISPLACEMENT_M
 
 CITY_OFFSET_M: Final = {"PIT": np.array([2500.0, 1500.0]), "MIA": np.array([800.0, 600.0])}
@@ -38,10 +37,8 @@ def _track_uuid(n: int) -> str:
 
 
 def _write_csv(df: pd.DataFrame, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    os.close(fd)
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False)
 
 
 def write_sequences(town: Town, out: Path, seed: int) -> dict[str, int]:

@@ -4,17 +4,16 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Final
 
 import numpy as np
 import pandas as pd
 
-from adapters.synthetic.common import uuid_like, write_text
+from adapters.synthetic.common import uuid_like
 from adapters.synthetic.simulate import simulate_episode
 from adapters.synthetic.town import Town
+from bench.atomic import atomic_path, write_text_atomic
 from bench.kinematics import MOVING_DISPLACEMENT_M
 from bench.typing import NDArrayAny
 
@@ -106,11 +105,9 @@ def write_argoverse2(town: Town, out: Path, seed: int) -> dict[str, int]:
                 df[col] = df[col].astype("string")
             folder = out / split / sid
             folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-            os.close(fd)
-            df.to_parquet(tmp, index=False)
-            os.replace(tmp, folder / f"scenario_{sid}.parquet")
-            write_text(folder / f"log_map_archive_{sid}.json", fragments.local_map(focal.xy[OBSERVED_STEPS - 1]))
+            with atomic_path(folder / f"scenario_{sid}.parquet") as tmp:
+                df.to_parquet(tmp, index=False)
+            write_text_atomic(folder / f"log_map_archive_{sid}.json", fragments.local_map(focal.xy[OBSERVED_STEPS - 1]))
             written += 1
         counts[split] = written
     return counts
