@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from adapters.base import DatasetAdapter
+from bench.drivable import DrivableRaster
 from bench.errors import DataFormatError, MissingDataError
 from bench.kinematics import finite_difference_state, headings_from_positions
 from bench.protocols import ARGOVERSE1, Protocol
@@ -165,3 +166,9 @@ class Argoverse1Adapter(DatasetAdapter):
         from adapters.argoverse1_map import load_city_map
 
         return load_city_map(Path(ref.path), ref.name).geometry
+
+    def drivable_raster(self, ref: MapRef) -> DrivableRaster:
+        """The city's own 1 m drivable raster, looked up with points rounded to whole metres."""
+        from adapters.argoverse1_map import load_city_map
+
+        return load_city_map(Path(ref.path), ref.name).drivable

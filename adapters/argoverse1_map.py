@@ -24,6 +24,7 @@ from bench.typing import NDArrayAny, NDArrayFloat
 
 CITY_IDS: Final = {"PIT": 10314, "MIA": 10316}
 RASTER_DATE: Final = "2019_05_28"
+UPSAMPLE: Final = 3  # contour tracing resolution, see _raster_polygons
 
 
 def vector_map_path(map_dir: Path, city: str) -> Path:
@@ -107,17 +108,53 @@ def parse_vector_map(path: Path) -> dict[int, LaneSegment]:
     return lanes
 
 
-def _raster_polygons(drivable: DrivableRaster) -> tuple[NDArrayFloat, ...]:
+def _raster_polygons(drivable: DrivableRaster) -> tuple[tuple[NDArrayFloat, ...], tuple[tuple[NDArrayFloat, ...], ...]]:
+    """The raster's drivable region as polygons with holes, city metres.
+
+    Exteriors are the contours of the drivable region, holes the contours of the undrivable
+    regions each exterior encloses; a drivable region inside a hole is one more polygon,
+    listed after its enclosing one (polygons are sorted by nesting depth), so painting them in
+    order reproduces the raster. Rings are traced on a 3x upsampled mask, so each lies 1/6 px
+    inside the pixel edge of the region it bounds and rounds to that region's own pixels.
+    """
     import cv2
 
-    contours, _ = cv2.findContours(drivable.mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    up = np.repeat(np.repeat(drivable.mask.astype(np.uint8), UPSAMPLE, axis=0), UPSAMPLE, axis=1)
+    up = (up > 0).astype(np.uint8)
+    shells_up, tree = cv2.findContours(up, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
+    if not shells_up:
+        return (), ()
+    parent = tree[0][:, 3]
+    depth = np.zeros(len(shells_up), dtype=np.int64)
+    for i in range(len(shells_up)):
+        j = parent[i]
+        while j >= 0:
+            depth[i] += 1
+            j = parent[j]
+    exterior = [i for i in range(len(shells_up)) if depth[i] % 2 == 0 and len(shells_up[i]) >= 3]
+    boxes = {i: cv2.boundingRect(shells_up[i]) for i in exterior}
+    holes_of: dict[int, list[int]] = {i: [] for i in exterior}
+    voids, void_tree = cv2.findContours(1 - up, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    for v, contour in enumerate(voids):
+        if void_tree[0][v][3] >= 0 or len(contour) < 3:
+            continue  # only outer boundaries of undrivable regions
+        x, y = (float(c) for c in contour[0, 0])
+        enclosing = [
+            i for i in exterior
+            if boxes[i][0] <= x < boxes[i][0] + boxes[i][2] and boxes[i][1] <= y < boxes[i][1] + boxes[i][3]
+            and cv2.pointPolygonTest(shells_up[i], (x, y), False) > 0
+        ]
+        if enclosing:  # the undrivable region outside every polygon is not a hole
+            holes_of[max(enclosing, key=lambda i: depth[i])].append(v)
     inv = np.linalg.inv(drivable.city_to_pixel)
-    polys = []
-    for c in contours:
-        px = c[:, 0, :].astype(np.float64)
-        if px.shape[0] >= 3:
-            polys.append(px @ inv[:2, :2].T + inv[:2, 2])
-    return tuple(polys)
+
+    def to_city(contour: NDArrayAny) -> NDArrayFloat:
+        px = (contour[:, 0, :].astype(np.float64) - (UPSAMPLE - 1) / 2) / UPSAMPLE
+        return np.asarray(px @ inv[:2, :2].T + inv[:2, 2], dtype=np.float64)
+
+    order = sorted(exterior, key=lambda i: (int(depth[i]), i))
+    return (tuple(to_city(shells_up[i]) for i in order),
+            tuple(tuple(to_city(voids[v]) for v in holes_of[i]) for i in order))
 
 
 @lru_cache(maxsize=4)
@@ -133,8 +170,10 @@ def load_city_map(map_dir: Path, city: str) -> CityMap:
             f"expected a 2-D raster and a 3x3 SE(2), got {mask.shape} and {se2.shape}", dataset="argoverse1", path=map_dir
         )
     drivable = DrivableRaster(mask=mask.astype(np.uint8), city_to_pixel=se2.astype(np.float64), round_to_metre=True)
+    shells, holes = _raster_polygons(drivable)
     geometry = MapGeometry(
-        drivable_areas=_raster_polygons(drivable),
+        drivable_areas=shells,
+        drivable_holes=holes,
         lane_centerlines=tuple(lane.centerline for _, lane in sorted(lanes.items())),
     )
     return CityMap(city=city, lanes=lanes, drivable=drivable, geometry=geometry)

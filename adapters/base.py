@@ -7,9 +7,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from bench.drivable import DrivableRaster, rasterize_drivable
 from bench.errors import MissingDataError, UnknownNameError
 from bench.protocols import Protocol
 from bench.schema import MapGeometry, MapRef, Sample
+
+MAX_CACHED_RASTERS = 4
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,19 @@ class DatasetAdapter(abc.ABC):
     @abc.abstractmethod
     def load_map(self, ref: MapRef) -> MapGeometry:
         """The vector map a sample refers to (raises `MissingMapError` when absent)."""
+
+    def drivable_raster(self, ref: MapRef) -> DrivableRaster:
+        """The drivable-area mask of a sample's map (global frame), for DAC and off-road labels.
+
+        By default the map's polygons rasterised at 0.1 m/px (nuscenes-devkit's OffRoadRate
+        resolution), kept for the last few maps; adapters whose dataset ships a raster return it.
+        """
+        cache: dict[MapRef, DrivableRaster] = self.__dict__.setdefault("_drivable_rasters", {})
+        if ref not in cache:
+            if len(cache) >= MAX_CACHED_RASTERS:
+                cache.pop(next(iter(cache)))
+            cache[ref] = rasterize_drivable(self.load_map(ref))
+        return cache[ref]
 
     def __iter__(self) -> Iterator[Sample]:
         for scene_id in self.scene_ids():

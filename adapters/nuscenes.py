@@ -229,16 +229,18 @@ def load_nuscenes_map(dataroot: Path, map_name: str) -> MapGeometry:
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise DataFormatError(f"malformed map expansion ({type(exc).__name__}: {exc})", dataset="nuscenes", path=path) from None
 
-    def rings(polygon_tokens: list[str]) -> list[NDArrayAny]:
-        out = []
-        for tok in polygon_tokens:
-            poly = nmap.extract_polygon(tok)
-            out.append(np.asarray(poly.exterior.coords, dtype=np.float64)[:-1])
-        return out
+    def ring(coords: Any) -> NDArrayAny:
+        return np.asarray(coords, dtype=np.float64)[:-1]
 
-    areas = [ring for rec in nmap.drivable_area for ring in rings(rec["polygon_tokens"])]
+    areas, holes = [], []
+    for rec in nmap.drivable_area:
+        for tok in rec["polygon_tokens"]:
+            poly = nmap.extract_polygon(tok)
+            areas.append(ring(poly.exterior.coords))
+            holes.append(tuple(ring(h.coords) for h in poly.interiors))
     lane_tokens = [r["token"] for r in nmap.lane + nmap.lane_connector]
     lanes = nmap.discretize_lanes(lane_tokens, 1.0)
     centerlines = [np.asarray(lanes[t], dtype=np.float64)[:, :2] for t in lane_tokens if len(lanes[t]) >= 2]
-    crossings = rings([r["polygon_token"] for r in nmap.ped_crossing])
-    return MapGeometry(drivable_areas=tuple(areas), lane_centerlines=tuple(centerlines), crossings=tuple(crossings))
+    crossings = [ring(nmap.extract_polygon(r["polygon_token"]).exterior.coords) for r in nmap.ped_crossing]
+    return MapGeometry(drivable_areas=tuple(areas), drivable_holes=tuple(holes), lane_centerlines=tuple(centerlines),
+                       crossings=tuple(crossings))

@@ -36,6 +36,8 @@ def _print_metrics(title: str, result: dict[str, object]) -> None:
     for k in (1, 5, 10):
         print(f"  k={k:<3} minADE {result[f'minADE_{k}']:.4f}  minFDE {result[f'minFDE_{k}']:.4f}  "
               f"MissRate_2m {result[f'MissRate_{k}_2']:.4f}")
+    dac = [f"DAC_{k} {result[f'DAC_{k}']:.4f}" for k in (1, 5, 6, 10) if f"DAC_{k}" in result]
+    print("  " + "  ".join(dac) if dac else "  DAC            not computed (no map; --dac on requires one)")
 
 
 def cmd_data_generate(args: argparse.Namespace) -> int:
@@ -73,11 +75,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
                            prediction_scenes=args.prediction_scenes)
     progress = not args.json and sys.stderr.isatty()
     if args.submission is not None:
-        result = evaluate_submission(adapter, args.submission, flavour=args.flavour, progress=progress)
+        result = evaluate_submission(adapter, args.submission, flavour=args.flavour, progress=progress, dac=args.dac)
     else:
         options = {"selection": args.oracle_selection} if args.method == "physics_oracle" else {}
         result = evaluate_method(adapter, args.method, flavour=args.flavour, seed=args.seed, progress=progress,
-                                 method_options=options)
+                                 method_options=options, dac=args.dac)
     out = result.as_dict()
     if args.json:
         print(json.dumps(out))
@@ -155,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--oracle-selection", choices=("ade", "frobenius"), default="ade",
                     help="physics oracle: paper's lowest-ADE rule or nuscenes-devkit's Frobenius rule")
     ev.add_argument("--seed", type=int, default=0, help="seed passed to the method (default 0)")
+    ev.add_argument("--dac", choices=("auto", "on", "off"), default="auto",
+                    help="drivable-area compliance DAC_k (k = 1, 5, 6, 10): auto = when the split has maps (default), "
+                         "on = require maps, off = skip; nuscenes_devkit flavour tests the devkit's 200-point spline")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=cmd_eval)
 

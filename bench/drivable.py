@@ -1,12 +1,19 @@
-"""Drivable-area rasters and point lookup (global frame, metres)."""
+"""Drivable-area rasters, point lookup and per-mode off-road tests (global frame, metres)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Final, Literal
 
 import numpy as np
 
-from bench.typing import NDArrayBool, NDArrayFloat
+from bench.schema import MapGeometry
+from bench.typing import NDArrayAny, NDArrayBool, NDArrayFloat
+
+SUBPIXEL_BITS: Final = 4  # cv2.fillPoly fixed-point precision: 1/16 px
+NUSCENES_MASK_RESOLUTION_M: Final = 0.1  # nuscenes-devkit's OffRoadRate mask: 10 px/m
+NUSCENES_SPLINE_POINTS: Final = 200
 
 
 @dataclass(frozen=True)
@@ -15,12 +22,13 @@ class DrivableRaster:
 
     Attributes:
         mask: (H, W) uint8, 1 = drivable; indexed [row, col].
-        city_to_pixel: (3, 3) homogeneous transform taking global (x, y) to (col, row).
+        city_to_pixel: (3, 3) homogeneous transform taking global (x, y) to (col, row); a
+            point falls in the pixel `floor(col), floor(row)`.
         round_to_metre: round global points to whole metres before the transform, as the
             Argoverse 1 API and its DAC metric do.
     """
 
-    mask: NDArrayFloat
+    mask: NDArrayAny
     city_to_pixel: NDArrayFloat
     round_to_metre: bool = False
 
@@ -37,6 +45,94 @@ class DrivableRaster:
         out = np.zeros(pts.shape[:-1], dtype=bool)
         out[inside] = self.mask[row[inside], col[inside]] > 0
         return out
+
+
+def paint_polygons(
+    canvas: NDArrayAny,
+    shells_px: Sequence[NDArrayFloat],
+    holes_px: Sequence[Sequence[NDArrayFloat]],
+    value: int | tuple[int, ...],
+    background: int | tuple[int, ...] = 0,
+) -> None:
+    """Fill each shell with `value` and then its holes with `background`, in order, in place.
+
+    Coordinates are pixel (col, row) floats; a pixel is filled when its centre (integer
+    coordinate) is inside, at 1/16 px precision. Painting in order gives the union of the
+    polygons when none lies under an earlier polygon's hole (`MapGeometry`'s contract).
+    """
+    import cv2
+
+    scale = float(1 << SUBPIXEL_BITS)
+    fill = (value,) if isinstance(value, int) else value
+    clear = (background,) if isinstance(background, int) else background
+    for i, shell in enumerate(shells_px):
+        cv2.fillPoly(canvas, [np.round(shell * scale).astype(np.int32)], fill, lineType=cv2.LINE_8, shift=SUBPIXEL_BITS)
+        if i < len(holes_px) and holes_px[i]:
+            cv2.fillPoly(canvas, [np.round(h * scale).astype(np.int32) for h in holes_px[i]], clear,
+                         lineType=cv2.LINE_8, shift=SUBPIXEL_BITS)
+
+
+def rasterize_drivable(
+    geometry: MapGeometry, resolution_m: float = NUSCENES_MASK_RESOLUTION_M, *, margin_m: float = 5.0
+) -> DrivableRaster:
+    """The drivable area of `geometry` as a mask covering its bounds plus `margin_m`.
+
+    The pixel grid is aligned to multiples of `resolution_m` in global coordinates, so a
+    mask at 0.1 m/px puts pixel centres where nuscenes-devkit's map mask has them.
+    """
+    if not geometry.drivable_areas:
+        return DrivableRaster(np.zeros((1, 1), np.uint8), np.eye(3))
+    pts = np.concatenate(geometry.drivable_areas)
+    origin = np.floor((pts.min(0) - margin_m) / resolution_m) * resolution_m
+    size = np.ceil((pts.max(0) + margin_m - origin) / resolution_m).astype(np.int64) + 1
+    mask = np.zeros((int(size[1]), int(size[0])), np.uint8)
+
+    def to_px(ring: NDArrayFloat) -> NDArrayFloat:
+        return np.asarray((ring - origin) / resolution_m, dtype=np.float64)
+
+    paint_polygons(mask, [to_px(s) for s in geometry.drivable_areas],
+                   [[to_px(h) for h in geometry.holes_of(i)] for i in range(len(geometry.drivable_areas))], 1)
+    # pixel centres sit on the grid points, so a point belongs to the nearest one: +0.5 before floor
+    city_to_pixel = np.array([[1 / resolution_m, 0, 0.5 - origin[0] / resolution_m],
+                              [0, 1 / resolution_m, 0.5 - origin[1] / resolution_m],
+                              [0, 0, 1]])
+    return DrivableRaster(mask, city_to_pixel)
+
+
+OffroadRule = Literal["points", "nuscenes_spline"]
+
+
+def spline_resample(trajectory_xy: NDArrayFloat, n_points: int = NUSCENES_SPLINE_POINTS) -> NDArrayFloat:
+    """(n_points, 2) the resampling nuscenes-devkit's OffRoadRate tests: repeated points
+    dropped (first occurrence kept, order preserved), then a parametric cubic smoothing spline
+    (s = 0.1) evaluated at evenly spaced parameters. Three or fewer distinct points are
+    returned as they are."""
+    from scipy.interpolate import splev, splprep
+
+    pts = np.asarray(trajectory_xy, dtype=np.float64)
+    _, first = np.unique(pts, axis=0, return_index=True)
+    pts = pts[np.sort(first)]
+    if pts.shape[0] <= 3:
+        return pts
+    tck, _ = splprep([pts[:, 0], pts[:, 1]], k=3, s=0.1)
+    x, y = splev(np.linspace(0.0, 1.0, n_points), tck)
+    return np.stack([np.asarray(x), np.asarray(y)], axis=-1)
+
+
+def offroad_modes(trajectories_xy: NDArrayFloat, raster: DrivableRaster, rule: OffroadRule = "points") -> NDArrayBool:
+    """(..., K) whether each (..., K, T, 2) global-frame trajectory leaves the drivable area.
+
+    `points` (Argoverse, the paper): off-road when any of its T points is off the raster's
+    drivable cells. `nuscenes_spline` (nuscenes-devkit OffRoadRate): the same test on the
+    trajectory resampled to 200 points by `spline_resample` (one scipy call per trajectory:
+    the reference flavour, not a hot path).
+    """
+    traj = np.asarray(trajectories_xy, dtype=np.float64)
+    if rule == "points":
+        return np.asarray(~raster.contains(traj).all(axis=-1), dtype=bool)
+    flat = traj.reshape(-1, *traj.shape[-2:])
+    out = np.array([not raster.contains(spline_resample(t)).all() for t in flat], dtype=bool)
+    return out.reshape(traj.shape[:-2])
 
 
 def densify(trajectories_xy: NDArrayFloat, max_spacing_m: float) -> NDArrayFloat:

@@ -8,18 +8,51 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
-from bench.errors import MissingDataError, SubmissionError
-from bench.metrics import DEFAULT_KS, per_sample_displacement
+from bench.drivable import OffroadRule, offroad_modes
+from bench.errors import MissingDataError, MissingMapError, SubmissionError
+from bench.metrics import DEFAULT_KS, per_sample_dac, per_sample_displacement
 from bench.registry import get_dataset, get_method
 from bench.schema import Sample
 from bench.typing import NDArrayAny
 
 EMBEDDED_DATASETS = ("nuscenes", "argoverse1", "argoverse2")
 BATCH_SIZE = 256
+DAC_KS = (1, 5, 6, 10)  # 6: Argoverse's official K; the rest match the displacement metrics
+DacMode = Literal["auto", "on", "off"]
+
+
+def offroad_rule(flavour: str) -> OffroadRule:
+    """The off-road test a metric flavour uses: the devkit's spline resampling for
+    `nuscenes_devkit`, the submitted points otherwise."""
+    return "nuscenes_spline" if flavour == "nuscenes_devkit" else "points"
+
+
+def batch_dac(
+    adapter: Any,
+    batch: Sequence[Sample],
+    trajectories: NDArrayAny,
+    probabilities: NDArrayAny,
+    *,
+    flavour: str,
+    mode_valid: NDArrayAny | None = None,
+) -> dict[str, NDArrayAny]:
+    """(B,) `DAC_k` per sample for k in `DAC_KS`; every sample needs a map."""
+    offroad = np.zeros(probabilities.shape, dtype=bool)
+    rule = offroad_rule(flavour)
+    for b, s in enumerate(batch):
+        if s.map_ref is None:
+            raise MissingMapError(f"sample {s.key} has no map, so DAC cannot be computed", dataset=adapter.name,
+                                  path=adapter.dataroot)
+        offroad[b] = offroad_modes(trajectories[b], adapter.drivable_raster(s.map_ref), rule)
+    return {f"DAC_{k}": per_sample_dac(offroad, probabilities, k, mode_valid) for k in DAC_KS}
+
+
+def _dac_enabled(mode: DacMode, first: Sample) -> bool:
+    return mode == "on" or (mode == "auto" and first.map_ref is not None)
 
 
 def open_dataset(
@@ -108,16 +141,25 @@ def evaluate_method(
     ks: Sequence[int] = DEFAULT_KS,
     progress: bool = False,
     method_options: dict[str, Any] | None = None,
+    dac: DacMode = "auto",
 ) -> EvalResult:
-    """Predict every sample of `adapter`'s split with `method_name` and score it."""
+    """Predict every sample of `adapter`'s split with `method_name` and score it.
+
+    `dac`: `auto` adds DAC_k when the split has maps, `on` requires them, `off` skips DAC.
+    """
     start = time.perf_counter()
     method = get_method(method_name)(adapter.protocol, seed=seed, **(method_options or {}))
     chunks, n = [], 0
+    with_dac: bool | None = None
     for batch in _progress(batched(iter(adapter), BATCH_SIZE), None, f"{adapter.name}/{method_name}", progress):
         pred = method.predict(batch)
         gt = np.stack([s.future_xy for s in batch])
         gt_valid = np.stack([s.future_valid for s in batch])
-        chunks.append(per_sample_displacement(pred.trajectories, pred.probabilities, gt, ks=ks, flavour=flavour, gt_valid=gt_valid))
+        chunk = per_sample_displacement(pred.trajectories, pred.probabilities, gt, ks=ks, flavour=flavour, gt_valid=gt_valid)
+        with_dac = _dac_enabled(dac, batch[0]) if with_dac is None else with_dac
+        if with_dac:
+            chunk.update(batch_dac(adapter, batch, pred.trajectories, pred.probabilities, flavour=flavour))
+        chunks.append(chunk)
         n += len(batch)
     return EvalResult(_means(chunks, n), adapter.name, adapter.split, adapter.protocol.name, method_name, flavour, seed,
                       time.perf_counter() - start)
@@ -165,7 +207,13 @@ def load_submission(path: Path, future_steps: int) -> dict[str, tuple[NDArrayAny
 
 
 def evaluate_submission(
-    adapter: Any, path: Path, *, flavour: str = "paper", ks: Sequence[int] = DEFAULT_KS, progress: bool = False
+    adapter: Any,
+    path: Path,
+    *,
+    flavour: str = "paper",
+    ks: Sequence[int] = DEFAULT_KS,
+    progress: bool = False,
+    dac: DacMode = "auto",
 ) -> EvalResult:
     """Score a nuScenes-format submission against the ground truth of `adapter`'s split."""
     start = time.perf_counter()
@@ -178,6 +226,7 @@ def evaluate_submission(
     if missing:
         raise SubmissionError(f"{len(missing)} instances of split {adapter.split} have no prediction (first: {missing[0]})", dataset="nuscenes", path=path)
     chunks, n = [], 0
+    with_dac: bool | None = None
     for batch in _progress(batched(iter(adapter), BATCH_SIZE), None, "submission", progress):
         k_max = max(preds[s.key][0].shape[0] for s in batch)
         traj = np.zeros((len(batch), k_max, adapter.protocol.future_steps, 2))
@@ -187,8 +236,12 @@ def evaluate_submission(
             t, p = preds[s.key]
             traj[b, : len(p)], probs[b, : len(p)], valid[b, : len(p)] = t, p, True
         gt = np.stack([s.future_xy for s in batch])
-        chunks.append(per_sample_displacement(traj, probs, gt, ks=ks, flavour=flavour, mode_valid=valid,
-                                              gt_valid=np.stack([s.future_valid for s in batch])))
+        chunk = per_sample_displacement(traj, probs, gt, ks=ks, flavour=flavour, mode_valid=valid,
+                                        gt_valid=np.stack([s.future_valid for s in batch]))
+        with_dac = _dac_enabled(dac, batch[0]) if with_dac is None else with_dac
+        if with_dac:
+            chunk.update(batch_dac(adapter, batch, traj, probs, flavour=flavour, mode_valid=valid))
+        chunks.append(chunk)
         n += len(batch)
     return EvalResult(_means(chunks, n), adapter.name, adapter.split, adapter.protocol.name, f"submission:{path.name}",
                       flavour, 0, time.perf_counter() - start)

@@ -197,18 +197,25 @@ def displacement_metrics(
     return out
 
 
-def drivable_area_compliance(
+def per_sample_dac(
     offroad: NDArrayBool, probabilities: NDArrayFloat, k: int, mode_valid: NDArrayBool | None = None
-) -> float:
-    """DAC over the top-k modes: per sample (n - n_offroad) / n with n = min(k, #modes),
-    averaged over samples (Argoverse / the paper). `offroad` is (B, K)."""
+) -> NDArrayFloat:
+    """(B,) drivable-area compliance over the top-k modes: (n - n_offroad) / n with
+    n = min(k, #modes) (Argoverse / the paper). `offroad` is (B, K)."""
     ranks = rank_modes(probabilities, mode_valid)
     in_top = ranks < k
     if mode_valid is not None:
         in_top &= mode_valid
     n = in_top.sum(1)
-    on = (in_top & ~offroad).sum(1)
-    return float(np.mean(on / np.maximum(n, 1)))
+    on = (in_top & ~np.asarray(offroad, dtype=bool)).sum(1)
+    return np.asarray(on / np.maximum(n, 1), dtype=np.float64)
+
+
+def drivable_area_compliance(
+    offroad: NDArrayBool, probabilities: NDArrayFloat, k: int, mode_valid: NDArrayBool | None = None
+) -> float:
+    """DAC over the top-k modes, `per_sample_dac` averaged over samples."""
+    return float(np.mean(per_sample_dac(offroad, probabilities, k, mode_valid)))
 
 
 def dac_by_rank(offroad: NDArrayBool, probabilities: NDArrayFloat, max_rank: int) -> NDArrayFloat:

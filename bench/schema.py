@@ -28,7 +28,7 @@ def _frozen(array: Any, dtype: Any, shape: tuple[int | None, ...], what: str) ->
 
 @dataclass(frozen=True)
 class MapRef:
-    """Where a sample's map lives; resolved lazily by `adapters.maps.load_map`.
+    """Where a sample's map lives; resolved lazily by the adapter's `load_map`.
 
     Attributes:
         kind: loader name (`nuscenes`, `argoverse1`, `argoverse2`, `scenarionet`).
@@ -47,6 +47,11 @@ class MapGeometry:
 
     Attributes:
         drivable_areas: polygons, each (P, 2), exterior ring (not closed).
+        drivable_holes: per drivable polygon, the rings cut out of it (courtyards, traffic
+            islands), each (P, 2), not closed; empty, or one tuple per polygon. The drivable area
+            is the union over polygons of (exterior minus its holes); adapters order polygons
+            so that one lying inside another's hole comes after it, so painting them in order
+            gives that union.
         lane_centerlines: polylines, each (L, 2), ordered in the driving direction.
         crossings: pedestrian-crossing polygons, each (P, 2).
     """
@@ -54,6 +59,7 @@ class MapGeometry:
     drivable_areas: tuple[NDArrayFloat, ...] = ()
     lane_centerlines: tuple[NDArrayFloat, ...] = ()
     crossings: tuple[NDArrayFloat, ...] = ()
+    drivable_holes: tuple[tuple[NDArrayFloat, ...], ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("drivable_areas", "lane_centerlines", "crossings"):
@@ -62,6 +68,28 @@ class MapGeometry:
                 for i, a in enumerate(getattr(self, name))
             )
             object.__setattr__(self, name, arrays)
+        holes = tuple(
+            tuple(_frozen(h, np.float64, (None, 2), f"MapGeometry.drivable_holes[{i}][{j}]") for j, h in enumerate(rings))
+            for i, rings in enumerate(self.drivable_holes)
+        )
+        if holes and len(holes) != len(self.drivable_areas):
+            raise ValueError(
+                f"MapGeometry.drivable_holes: expected one tuple per drivable polygon ({len(self.drivable_areas)}), got {len(holes)}"
+            )
+        object.__setattr__(self, "drivable_holes", holes)
+
+    def holes_of(self, index: int) -> tuple[NDArrayFloat, ...]:
+        """The hole rings of drivable polygon `index` (none when the map has no holes)."""
+        return self.drivable_holes[index] if self.drivable_holes else ()
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(x_min, y_min, x_max, y_max) over every vertex, metres; raises on an empty map."""
+        arrays = [a for name in ("drivable_areas", "lane_centerlines", "crossings") for a in getattr(self, name)]
+        if not arrays:
+            raise ValueError("MapGeometry.bounds: the map has no geometry")
+        pts = np.concatenate(arrays)
+        lo, hi = pts.min(0), pts.max(0)
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,13 @@ from bench.errors import DataFormatError, MissingDataError, UnknownNameError
 
 
 def _results_dir() -> Path:
-    """`$TRAJSET_RESULTS_DIR`, else the checkout's `results/` (source or editable install),
-    else `./results`."""
+    """`$TRAJSET_RESULTS_DIR`, else the `results` package's folder: the checkout's `results/`
+    in a source or editable install, the installed copy of the stored CSVs otherwise."""
     if env := os.environ.get("TRAJSET_RESULTS_DIR"):
         return Path(env)
-    beside = Path(__file__).resolve().parent.parent / "results"
-    return beside if beside.is_dir() else Path.cwd() / "results"
+    import results
+
+    return Path(results.__file__).resolve().parent
 
 
 RESULTS_DIR: Final = _results_dir()
