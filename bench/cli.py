@@ -11,10 +11,12 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, cast
 
 from bench.errors import BenchError
 from bench.metrics import FLAVOURS
 from bench.registry import list_datasets, list_methods
+from bench.schema import Sample
 
 EXIT_USER_ERROR = 2
 
@@ -130,6 +132,43 @@ def cmd_table(args: argparse.Namespace) -> int:
     return 0
 
 
+def nth_sample(adapter: Any, index: int) -> Sample:
+    """The `index`-th sample of the split in its deterministic order (streams up to it)."""
+    if index < 0:
+        raise BenchError(f"--index must be >= 0, got {index}")
+    count = 0
+    for count, sample in enumerate(adapter, start=1):
+        if count - 1 == index:
+            return cast(Sample, sample)
+    raise BenchError(f"--index {index} is out of range: split {adapter.split} has {count} samples", dataset=adapter.name)
+
+
+def cmd_raster(args: argparse.Namespace) -> int:
+    from bench.atomic import write_bytes_atomic
+    from bench.harness import open_dataset
+    from bench.raster import Rasterizer, encode_png, get_raster_config
+
+    overrides: dict[str, object] = {}
+    if args.fade is not None:
+        overrides["fade"] = args.fade
+    if args.resolution is not None:
+        overrides["resolution_m"] = args.resolution
+    if args.no_agents:
+        overrides["draw_agents"] = False
+    config = get_raster_config(args.preset, **overrides)
+    adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
+                           prediction_scenes=args.prediction_scenes)
+    sample = nth_sample(adapter, args.index)
+    image = Rasterizer(config, adapter.load_map).render(sample)
+    write_bytes_atomic(args.out, encode_png(image))
+    ext = config.extent_m
+    print(f"wrote {args.out}: {adapter.name}/{adapter.split} sample {args.index} ({sample.key}), "
+          f"preset {config.name}, {config.height_px}x{config.width_px} px at {config.resolution_m} m/px, agent at "
+          f"row {config.agent_row} col {config.agent_col} ({ext['ahead']:g} m ahead, {ext['behind']:g} behind, "
+          f"{ext['left']:g} left, {ext['right']:g} right), {config.fade} fading")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for the `--help` tests)."""
     parser = argparse.ArgumentParser(prog="trajset-bench", description=__doc__.splitlines()[0] + " Re-run the tables of "
@@ -162,6 +201,19 @@ def build_parser() -> argparse.ArgumentParser:
                          "on = require maps, off = skip; nuscenes_devkit flavour tests the devkit's 200-point spline")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=cmd_eval)
+
+    ras = sub.add_parser("raster", help="write one sample's bird's-eye-view input raster as a PNG")
+    _add_dataset_options(ras)
+    ras.add_argument("--index", type=int, required=True, help="sample index in the split's deterministic order")
+    ras.add_argument("--out", type=Path, required=True, help="output .png (written atomically)")
+    ras.add_argument("--preset", choices=("paper", "paper_narrow", "devkit", "cpu"), default="paper",
+                     help="geometry: paper = 0.25 m/px 400x400, agent at row 320 col 200 (default); paper_narrow = "
+                          "400x200, col 100; devkit = nuscenes-devkit's 0.1 m/px 500x500; cpu = 0.5 m/px 200x200")
+    ras.add_argument("--fade", choices=("saturation", "value"), default=None,
+                     help="history fading: saturation (paper) or value (nuscenes-devkit); default: the preset's")
+    ras.add_argument("--resolution", type=float, default=None, help="override metres per pixel")
+    ras.add_argument("--no-agents", action="store_true", help="map layers only (the map-only pretraining input)")
+    ras.set_defaults(func=cmd_raster)
 
     table = sub.add_parser("table", help="regenerate a paper table as CSV")
     table.add_argument("name", choices=("main",), help="which table (main = tab:main-results)")

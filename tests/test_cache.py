@@ -24,3 +24,14 @@ def test_truncated_cache_is_clear(embedded_root, tmp_path):
     (tmp_path / "c.npz").write_bytes((tmp_path / "c.npz").read_bytes()[:100])
     with pytest.raises(DataFormatError, match="c.npz"):
         list(read_cache(tmp_path / "c.npz"))
+
+
+def test_atomic_writes_get_normal_permissions(tmp_path):
+    import os
+
+    from bench.atomic import write_text_atomic
+
+    write_text_atomic(tmp_path / "a.csv", "x\n")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (tmp_path / "a.csv").stat().st_mode & 0o777 == 0o666 & ~mask

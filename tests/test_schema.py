@@ -9,18 +9,7 @@ from bench.geometry import (
     wrap_angle,
     yaw_to_quaternion,
 )
-from bench.schema import Sample
-
-
-def make_sample(**over):
-    kw = dict(
-        dataset="test", split="val", protocol="p", scene_id="s", agent_id="a", frame_id="f", timestamp_s=0.0, hz=2.0,
-        agent_category="vehicle.car", agent_size_m=[4.5, 2.0], history_xy=[[0, 0], [1, 1]], history_heading=[0.0, np.pi / 4],
-        history_velocity=np.zeros((2, 2)), history_valid=[True, True], future_xy=np.ones((3, 2)), future_valid=[True] * 3,
-        speed_mps=1.0, accel_mps2=0.0, yaw_rate_radps=0.0,
-    )
-    kw.update(over)
-    return Sample(**kw)
+from tests.factories import make_sample
 
 
 def test_point_ahead_maps_to_plus_y():

@@ -1,0 +1,240 @@
+"""The paper's bird's-eye-view input raster, from the common schema (any dataset).
+
+Geometry (SPEC 2.3, 8.1): RGB uint8, agent heading up; an agent-frame point (x, y) metres
+(x right, y forward) lands at row = agent_row - y / res, col = agent_col + x / res, so the
+paper's default (0.25 m/px, 400 x 400, agent at row 320, col 200) sees 80 m ahead, 20 m
+behind and 50 m to each side. Layers, each overwriting the previous where it is drawn:
+drivable area, pedestrian crossings, lane centrelines coloured by direction relative to the
+agent (HSV hue = (wrap(yaw_agent - yaw_lane) + pi) / 2 pi, full saturation and value),
+the other agents' boxes with their history, then the target agent (red) on top.
+
+History fading: each agent's observed boxes are drawn oldest first, the i-th of n with its
+colour's HSV saturation (`saturation`, the paper's wording, default) or value (`value`,
+nuscenes-devkit's `fade_color`) scaled linearly from `fade_floor` (oldest) to 1 (present).
+"""
+
+from __future__ import annotations
+
+import colorsys
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from functools import lru_cache
+from typing import Final, Literal
+
+import numpy as np
+
+from bench.categories import agent_class
+from bench.errors import MissingMapError, UnknownNameError
+from bench.geometry import wrap_angle
+from bench.mapcanvas import LABEL_CROSSING, LABEL_DRIVABLE, LANE_LABEL0, MapCanvas, lane_bin_yaws
+from bench.schema import MapGeometry, MapRef, Sample
+from bench.typing import NDArrayAny, NDArrayFloat
+
+RGB = tuple[int, int, int]
+COLOURS: Final[dict[str, RGB]] = {  # nuscenes-devkit defaults (SPEC 2.3)
+    "drivable": (255, 255, 255),
+    "crossing": (119, 136, 153),
+    "vehicle": (255, 255, 0),
+    "object": (204, 0, 204),
+    "human": (255, 153, 51),
+    "target": (255, 0, 0),
+}
+
+
+@dataclass(frozen=True)
+class RasterConfig:
+    """Raster geometry and style.
+
+    Attributes:
+        name: preset name, recorded with every run.
+        resolution_m: metres per pixel.
+        height_px, width_px: image size.
+        agent_row, agent_col: pixel of the agent's present position.
+        fade: `saturation` (paper) or `value` (nuscenes-devkit).
+        fade_floor: the oldest box's saturation / value factor.
+        lane_thickness_px: centreline width.
+        draw_map, draw_agents: layer switches (map-only rasters for pretraining have no agents).
+    """
+
+    name: str = "paper"
+    resolution_m: float = 0.25
+    height_px: int = 400
+    width_px: int = 400
+    agent_row: int = 320
+    agent_col: int = 200
+    fade: Literal["saturation", "value"] = "saturation"
+    fade_floor: float = 0.4
+    lane_thickness_px: int = 2
+    draw_map: bool = True
+    draw_agents: bool = True
+
+    def __post_init__(self) -> None:
+        if self.resolution_m <= 0 or self.height_px <= 0 or self.width_px <= 0:
+            raise ValueError(f"RasterConfig: resolution and size must be positive, got {self}")
+        if self.fade not in ("saturation", "value"):
+            raise ValueError(f"RasterConfig.fade: expected 'saturation' or 'value', got {self.fade!r}")
+
+    @property
+    def extent_m(self) -> dict[str, float]:
+        """Metres visible ahead, behind, left and right of the agent."""
+        r = self.resolution_m
+        return {"ahead": self.agent_row * r, "behind": (self.height_px - self.agent_row) * r,
+                "left": self.agent_col * r, "right": (self.width_px - self.agent_col) * r}
+
+
+RASTER_PRESETS: Final[dict[str, RasterConfig]] = {
+    c.name: c
+    for c in (
+        RasterConfig(),
+        RasterConfig(name="paper_narrow", width_px=200, agent_col=100),
+        RasterConfig(name="devkit", resolution_m=0.1, height_px=500, width_px=500, agent_row=400, agent_col=250,
+                     fade="value", lane_thickness_px=5),
+        RasterConfig(name="cpu", resolution_m=0.5, height_px=200, width_px=200, agent_row=160, agent_col=100,
+                     lane_thickness_px=1),
+    )
+}
+
+
+def get_raster_config(name: str, **overrides: object) -> RasterConfig:
+    """A preset (`paper`, `paper_narrow`, `devkit`, `cpu`) with optional field overrides."""
+    if name not in RASTER_PRESETS:
+        raise UnknownNameError(f"unknown raster preset {name!r}; known: {', '.join(RASTER_PRESETS)}")
+    return replace(RASTER_PRESETS[name], **overrides)  # type: ignore[arg-type]
+
+
+@lru_cache(maxsize=1024)
+def faded_colours(colour: RGB, n: int, fade: str, floor: float) -> tuple[tuple[float, float, float], ...]:
+    """The colour (0-255 floats) of the i-th of n boxes, oldest first; the last is `colour`."""
+    if n <= 1:
+        return (tuple(float(c) for c in colour),)  # type: ignore[return-value]
+    h, s, v = colorsys.rgb_to_hsv(*(c / 255.0 for c in colour))
+    out = []
+    for i in range(n):
+        f = floor + (1.0 - floor) * i / (n - 1)
+        rgb = colorsys.hsv_to_rgb(h, s * f, v) if fade == "saturation" else colorsys.hsv_to_rgb(h, s, v * f)
+        out.append((rgb[0] * 255.0, rgb[1] * 255.0, rgb[2] * 255.0))
+    return tuple(out)
+
+
+def encode_png(image_rgb: NDArrayAny) -> bytes:
+    """PNG bytes of an (H, W, 3) uint8 RGB image."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(image_rgb[:, :, ::-1]))
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    return bytes(buf.tobytes())
+
+
+def _lane_lut(agent_yaw: float) -> NDArrayAny:
+    """(256, 3) uint8 colour of every label for an agent heading `agent_yaw`."""
+    lut = np.zeros((256, 3), np.uint8)
+    lut[LABEL_DRIVABLE] = COLOURS["drivable"]
+    lut[LABEL_CROSSING] = COLOURS["crossing"]
+    hue = (wrap_angle(agent_yaw - lane_bin_yaws()) + np.pi) / (2 * np.pi)
+    # HSV(h, 1, 1) to RGB, vectorised
+    h6 = (hue % 1.0) * 6.0
+    k = np.stack([(5 + h6) % 6, (3 + h6) % 6, (1 + h6) % 6], -1)
+    rgb = 1.0 - np.clip(np.minimum(k, 4 - k), 0, 1)
+    lut[LANE_LABEL0:] = np.round(rgb * 255).astype(np.uint8)
+    return lut
+
+
+class Rasterizer:
+    """Renders samples with one config; keeps one `MapCanvas` per map it has seen.
+
+    Args:
+        config: geometry and style.
+        load_map: the adapter's `load_map` (MapRef -> MapGeometry); maps load lazily and
+            a missing map raises the adapter's `MissingMapError`.
+    """
+
+    def __init__(self, config: RasterConfig, load_map: Callable[[MapRef], MapGeometry] | None = None) -> None:
+        self.config = config
+        self._load_map = load_map
+        self._canvases: dict[MapRef, MapCanvas] = {}
+
+    def canvas(self, ref: MapRef) -> MapCanvas:
+        """The static layers of `ref`'s map at this resolution (built on first use)."""
+        if ref not in self._canvases:
+            if self._load_map is None:
+                raise ValueError("Rasterizer: a map loader is needed to draw map layers")
+            self._canvases[ref] = MapCanvas(self._load_map(ref), self.config.resolution_m,
+                                            lane_thickness_px=self.config.lane_thickness_px)
+        return self._canvases[ref]
+
+    def pixel_to_global(self, sample: Sample) -> NDArrayFloat:
+        """(2, 3) affine taking output (col, row) to global (x, y) metres."""
+        c = self.config
+        yaw = sample.present_yaw
+        right = np.array([np.sin(yaw), -np.cos(yaw)])
+        forward = np.array([np.cos(yaw), np.sin(yaw)])
+        lin = np.stack([right * c.resolution_m, -forward * c.resolution_m], axis=1)  # d(global)/d(col, row)
+        origin = sample.present_xy - lin @ np.array([c.agent_col, c.agent_row], dtype=np.float64)
+        return np.concatenate([lin, origin[:, None]], axis=1)
+
+    def agent_to_pixel(self, points_agent: NDArrayFloat) -> NDArrayFloat:
+        """(..., 2) agent-frame metres to (col, row) pixel coordinates (floats)."""
+        c = self.config
+        p = np.asarray(points_agent, dtype=np.float64)
+        return np.stack([c.agent_col + p[..., 0] / c.resolution_m, c.agent_row - p[..., 1] / c.resolution_m], axis=-1)
+
+    def map_labels(self, sample: Sample) -> NDArrayAny:
+        """(H, W) uint8 static-layer labels around the sample (see `bench.mapcanvas`)."""
+        import cv2
+
+        c = self.config
+        if sample.map_ref is None:
+            raise MissingMapError(f"sample {sample.key} has no map (the dataset's map files are absent)",
+                                  dataset=sample.dataset)
+        canvas = self.canvas(sample.map_ref)
+        a = self.pixel_to_global(sample) / c.resolution_m  # output (col, row) -> global pixel (col, row)
+        corners = np.array([[-0.5, -0.5, 1], [c.width_px - 0.5, -0.5, 1], [-0.5, c.height_px - 0.5, 1],
+                            [c.width_px - 0.5, c.height_px - 0.5, 1]]) @ a.T
+        col0, row0 = (int(v) for v in np.floor(corners.min(0)) - 1)
+        col1, row1 = (int(v) for v in np.ceil(corners.max(0)) + 1)
+        region = canvas.region(col0, row0, col1 - col0 + 1, row1 - row0 + 1)
+        local = a.copy()
+        local[:, 2] -= (col0, row0)
+        return np.asarray(cv2.warpAffine(region, local, (c.width_px, c.height_px),
+                                         flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=(0,)))
+
+    def render(self, sample: Sample) -> NDArrayAny:
+        """(H, W, 3) uint8 RGB raster of `sample`."""
+        c = self.config
+        if c.draw_map:
+            import cv2
+
+            labels = self.map_labels(sample)
+            lut = _lane_lut(sample.present_yaw)
+            image = np.asarray(cv2.merge([cv2.LUT(labels, np.ascontiguousarray(lut[:, i])) for i in range(3)]))
+        else:
+            image = np.zeros((c.height_px, c.width_px, 3), np.uint8)
+        if c.draw_agents:
+            self.draw_agents(image, sample)
+        return image
+
+    def draw_agents(self, image: NDArrayAny, sample: Sample) -> None:
+        """Draw every neighbour's and then the target's observed boxes, oldest first, in place."""
+        import cv2
+
+        c = self.config
+        m = len(sample.neighbour_ids)
+        xy = np.concatenate([sample.neighbour_xy, sample.history_xy[None]])  # (M + 1, H, 2), target last
+        heading = np.concatenate([sample.neighbour_heading, sample.history_heading[None]])
+        valid = np.concatenate([sample.neighbour_valid, sample.history_valid[None]])
+        size_px = np.concatenate([sample.neighbour_size_m, sample.agent_size_m[None]]) / c.resolution_m
+        colours = [COLOURS[agent_class(cat)] for cat in sample.neighbour_categories] + [COLOURS["target"]]
+        centres = self.agent_to_pixel(sample.to_agent(xy))
+        # heading yaw points at angle (yaw - yaw0) from image-up; rows grow downwards
+        rel = heading - sample.present_yaw
+        fwd = np.stack([-np.sin(rel), -np.cos(rel)], -1) * size_px[:, None, 0:1] / 2
+        side = np.stack([np.cos(rel), -np.sin(rel)], -1) * size_px[:, None, 1:2] / 2
+        signs = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], dtype=np.float64)
+        corners = centres[:, :, None, :] + signs[:, 0, None] * fwd[:, :, None, :] + signs[:, 1, None] * side[:, :, None, :]
+        pts = np.round(corners * 16).astype(np.int32)  # (M + 1, H, 4, 2), 4 fractional bits
+        counts = valid.sum(1)
+        for a in range(m + 1):
+            faded = faded_colours(colours[a], int(counts[a]), c.fade, c.fade_floor)
+            for i, t in enumerate(np.flatnonzero(valid[a])):
+                cv2.fillPoly(image, [pts[a, t]], faded[i], lineType=cv2.LINE_8, shift=4)
