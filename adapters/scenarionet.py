@@ -24,10 +24,10 @@ from typing import Any, Final
 import numpy as np
 
 from adapters.base import DatasetAdapter
-from adapters.safe_pickle import safe_load_pickle
 from bench.errors import DataFormatError, MissingDataError
 from bench.kinematics import MOVING_DISPLACEMENT_M, finite_difference_state
 from bench.protocols import NUSCENES_CHALLENGE, Protocol
+from bench.safe_pickle import safe_load_pickle
 from bench.schema import MapGeometry, MapRef, Sample
 
 NUSCENES_KEYFRAME_EVERY: Final = 5

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -169,6 +169,74 @@ def cmd_raster(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sets_build(args: argparse.Namespace) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from bench.harness import open_dataset
+    from bench.trajsets import build_trajectory_set, save_trajectory_set
+
+    options = {"version": args.version, "prediction_scenes": args.prediction_scenes}
+    adapter = open_dataset(args.dataset, args.dataroot, args.split, **options)
+    if args.split is None:  # sets come from training futures: prefer the train split over the default (val)
+        train = next((s for s in ("train", "mini_train") if s in adapter.available_splits()), None)
+        if train is not None and train != adapter.split:
+            adapter = open_dataset(args.dataset, args.dataroot, train, **options)
+    start = time.perf_counter()
+    with tqdm(desc="futures", unit="sample", file=sys.stderr, disable=not sys.stderr.isatty(), leave=False) as bar:
+        def counted() -> Iterator[Sample]:
+            for s in adapter:
+                bar.update()
+                yield s
+        samples = counted()
+        with tqdm(desc=f"cover eps={args.epsilon}", unit="traj", file=sys.stderr, disable=not sys.stderr.isatty(),
+                  leave=False) as cover_bar:
+            def set_total(n: int) -> None:
+                cover_bar.total = n
+                cover_bar.refresh()
+
+            try:
+                ts = build_trajectory_set(samples, adapter.protocol, dataset=adapter.name, epsilon_m=args.epsilon,
+                                          size=args.size, method=args.method, max_samples=args.max_samples,
+                                          seed=args.seed, progress=cover_bar.update, on_total=set_total)
+            except ValueError as exc:
+                raise BenchError(str(exc), dataset=adapter.name) from None
+    save_trajectory_set(ts, args.out)
+    print(f"wrote {args.out}: {ts.size} trajectories ({ts.method}, epsilon {ts.epsilon_m} m) from {ts.source_samples} "
+          f"{adapter.name}/{adapter.split} futures, {ts.future_steps} steps at {ts.hz:g} Hz, "
+          f"{time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def cmd_sets_info(args: argparse.Namespace) -> int:
+    from bench.trajsets import coverage, futures_in_agent_frame, load_trajectory_set
+
+    ts = load_trajectory_set(args.file)
+    info: dict[str, Any] = {"file": str(args.file), "size": ts.size, "epsilon_m": ts.epsilon_m, "method": ts.method,
+                            "dataset": ts.dataset, "protocol": ts.protocol, "hz": ts.hz, "future_steps": ts.future_steps,
+                            "horizon_s": ts.horizon_s, "source_samples": ts.source_samples, "seed": ts.seed,
+                            "coverage": ts.extra.get("coverage")}
+    if args.dataset is not None:
+        from bench.harness import open_dataset
+
+        adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
+                               prediction_scenes=args.prediction_scenes)
+        ts.check_protocol(adapter.protocol, source=args.file)
+        eps = args.epsilon if args.epsilon is not None else ts.epsilon_m
+        if eps is None:
+            raise BenchError("this set records no epsilon; pass --epsilon to measure coverage")
+        futures = futures_in_agent_frame(adapter, ts.future_steps)
+        info["coverage"] = float(coverage(ts.trajectories, futures, eps).mean()) if len(futures) else None
+        info["coverage_of"] = f"{adapter.name}/{adapter.split} ({len(futures)} futures) at {eps} m"
+    if args.json:
+        print(json.dumps(info))
+    else:
+        for key, value in info.items():
+            print(f"{key:<15} {'unknown (no source futures recorded; pass --dataset to measure)' if value is None and key == 'coverage' else value}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for the `--help` tests)."""
     parser = argparse.ArgumentParser(prog="trajset-bench", description=__doc__.splitlines()[0] + " Re-run the tables of "
@@ -214,6 +282,28 @@ def build_parser() -> argparse.ArgumentParser:
     ras.add_argument("--resolution", type=float, default=None, help="override metres per pixel")
     ras.add_argument("--no-agents", action="store_true", help="map layers only (the map-only pretraining input)")
     ras.set_defaults(func=cmd_raster)
+
+    sets = sub.add_parser("sets", help="build or inspect trajectory sets")
+    sets_sub = sets.add_subparsers(dest="sets_command", required=True)
+    build = sets_sub.add_parser("build", help="greedy epsilon-cover (or fixed-size anchors) of a split's futures")
+    _add_dataset_options(build)
+    build.add_argument("--epsilon", type=float, default=None,
+                       help="cover radius, metres (the paper: 1, 2, 3); required for the greedy method")
+    build.add_argument("--size", type=int, default=None,
+                       help="fixed-size set (MultiPath's 16 / 64 anchors): greedy truncated at the bisected epsilon, "
+                            "or k-means with --method kmeans")
+    build.add_argument("--method", choices=("greedy", "kmeans"), default="greedy", help="construction (default greedy)")
+    build.add_argument("--max-samples", type=int, default=None,
+                       help="use a seeded random subset of this many futures (the paper: 60,000 on Argoverse)")
+    build.add_argument("--seed", type=int, default=0, help="shuffle / subset / k-means seed (default 0)")
+    build.add_argument("--out", type=Path, required=True, help="output .npz (written atomically)")
+    build.set_defaults(func=cmd_sets_build)
+    info = sets_sub.add_parser("info", help="size, epsilon, horizon and coverage of a set file (ours or the devkit's .pkl)")
+    info.add_argument("file", type=Path, help="set file (.npz from `sets build`, or nuscenes-devkit epsilon_*.pkl)")
+    _add_dataset_options(info, required=False)
+    info.add_argument("--epsilon", type=float, default=None, help="radius for the coverage measurement (default: the set's)")
+    info.add_argument("--json", action="store_true", help="print one JSON object")
+    info.set_defaults(func=cmd_sets_info)
 
     table = sub.add_parser("table", help="regenerate a paper table as CSV")
     table.add_argument("name", choices=("main",), help="which table (main = tab:main-results)")

@@ -135,6 +135,30 @@ def offroad_modes(trajectories_xy: NDArrayFloat, raster: DrivableRaster, rule: O
     return out.reshape(traj.shape[:-2])
 
 
+def polygon_contains(geometry: MapGeometry, points_xy: NDArrayFloat) -> NDArrayBool:
+    """(...,) exact containment of (..., 2) global points in the drivable polygons (with their
+    holes) by shapely 2's vectorised predicate: the reference for mask lookups."""
+    import shapely
+
+    polys = [shapely.Polygon(shell, holes=list(geometry.holes_of(i))) for i, shell in enumerate(geometry.drivable_areas)]
+    region = shapely.union_all([shapely.make_valid(p) for p in polys]) if polys else shapely.Polygon()
+    shapely.prepare(region)
+    pts = np.asarray(points_xy, dtype=np.float64)
+    flat = pts.reshape(-1, 2)
+    return np.asarray(shapely.contains_xy(region, flat[:, 0], flat[:, 1]), dtype=bool).reshape(pts.shape[:-1])
+
+
+def offroad_labels(set_agent_xy: NDArrayFloat, present_xy: NDArrayFloat, present_yaw: float,
+                   raster: DrivableRaster) -> NDArrayBool:
+    """(K,) r[k] for the off-road loss: True when set trajectory k, placed at the sample
+    (agent frame -> global), lies wholly in the drivable area; the points rule of
+    `offroad_modes`, so labels and DAC agree."""
+    from bench.geometry import agent_to_global
+
+    global_xy = agent_to_global(np.asarray(set_agent_xy, dtype=np.float64), present_xy, present_yaw)
+    return np.asarray(~offroad_modes(global_xy, raster, "points"), dtype=bool)
+
+
 def densify(trajectories_xy: NDArrayFloat, max_spacing_m: float) -> NDArrayFloat:
     """(..., T', 2) trajectories linearly resampled so no two consecutive points are further
     apart than `max_spacing_m` (the same number of inserted points on every segment)."""

@@ -50,3 +50,7 @@ class UnknownNameError(BenchError):
 
 class SubmissionError(BenchError):
     """A prediction submission has wrong shapes, NaNs or bad probabilities."""
+
+
+class SetMismatchError(BenchError):
+    """A trajectory-set file built for another protocol, or of an unknown version."""

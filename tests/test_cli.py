@@ -145,7 +145,7 @@ def test_malicious_pickle_refused(tmp_path, capsys):
 
 
 def test_safe_pickle_admits_numpy(tmp_path):
-    from adapters.safe_pickle import safe_load_pickle
+    from bench.safe_pickle import safe_load_pickle
 
     obj = {"a": np.arange(3.0), "b": [1, "x", (2.5,)]}
     with (tmp_path / "ok.pkl").open("wb") as fh:

@@ -4,7 +4,8 @@ Both render the paper's geometry (0.25 m/px, 80 m ahead, 20 m behind, 50 m each 
 nuScenes-format dataroot whose drivable area is the real Boston map (tests/perf/boston.py),
 on one core. Ours starts each round with an empty canvas, so the per-city static render is
 included. Run with `pytest tests/perf --benchmark-enable`; the group `raster-boston` gives
-the ratio quoted in the README. Skips without ../shared/data.
+the ratio quoted in the README (40 samples; 4 as a check without --benchmark-enable).
+Skips without ../shared/data.
 """
 
 from __future__ import annotations
@@ -14,14 +15,14 @@ import os
 import numpy as np
 import pytest
 
-from tests.perf.boston import build_boston_root
+from tests.perf.helpers import benchmarks_disabled, build_boston_root
 
 N_SAMPLES = 40
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 @pytest.fixture(scope="module")
-def boston(embedded_root, tmp_path_factory):
+def boston(embedded_root, tmp_path_factory, request):
     import cv2
 
     from bench.harness import open_dataset
@@ -35,7 +36,9 @@ def boston(embedded_root, tmp_path_factory):
     centre = np.median(np.array([s.present_xy for s in base]), axis=0)
     root = build_boston_root(embedded_root / "nuscenes", geojson, tmp_path_factory.mktemp("boston") / "nuscenes", centre)
     adapter = open_dataset("nuscenes", root, "mini_val")
-    samples = list(adapter)[:: max(1, len(list(adapter)) // N_SAMPLES)][:N_SAMPLES]
+    n = 4 if benchmarks_disabled(request.config) else N_SAMPLES  # a quick check in the default run
+    every = list(adapter)
+    samples = every[:: max(1, len(every) // n)][:n]
     return adapter, samples
 
 

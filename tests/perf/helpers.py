@@ -11,6 +11,12 @@ from pathlib import Path
 import numpy as np
 
 
+def benchmarks_disabled(config: object) -> bool:
+    """pytest-benchmark's own rule: --benchmark-disable (the default addopts) unless --benchmark-enable."""
+    get = config.getoption  # type: ignore[attr-defined]
+    return bool(get("benchmark_disable") and not get("benchmark_enable"))
+
+
 def boston_rings(geojson: Path) -> list[list[np.ndarray]]:
     """[exterior, *holes] per polygon, each (P, 2) without the closing vertex."""
     data = json.loads(geojson.read_text())

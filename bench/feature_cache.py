@@ -1,0 +1,137 @@
+"""Model inputs cached on disk: rasters, agent states, agent-frame futures and off-road
+labels, memory-mapped so training epochs neither re-render nor re-parse.
+
+Layout of a cache folder (written into a temporary sibling, then renamed):
+- `meta.json`: format version, count, raster config, dataset/split/protocol, set metadata;
+- `rasters.u8`: (N, H, W, 3) uint8 RGB, raw, row-major;
+- `states.f32`: (N, 3) speed m/s, acceleration m/s^2, yaw rate rad/s;
+- `futures.f32`: (N, T, 2) agent-frame ground truth, metres; `future_valid.u8`: (N, T);
+- `onroad.u8`: (N, K) r[k] = 1 when set trajectory k lies wholly in the drivable area
+  (present only when built with a trajectory set);
+- `keys.json`: the samples' `{agent}_{frame}` keys, in order.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, BinaryIO, Final
+
+import numpy as np
+
+from bench.drivable import DrivableRaster, offroad_labels
+from bench.errors import DataFormatError, MissingDataError
+from bench.raster import RasterConfig, Rasterizer
+from bench.schema import MapRef, Sample
+from bench.trajsets import TrajectorySet
+from bench.typing import NDArrayAny
+
+CACHE_FORMAT: Final = 1
+
+
+def build_feature_cache(
+    samples: Iterable[Sample],
+    out_dir: Path,
+    *,
+    rasterizer: Rasterizer,
+    drivable: Callable[[MapRef], DrivableRaster] | None = None,
+    trajectory_set: TrajectorySet | None = None,
+    future_steps: int,
+    provenance: dict[str, Any] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> int:
+    """Render and label `samples` into `out_dir` (replaced atomically); returns the count.
+
+    `drivable` (the adapter's `drivable_raster`) and `trajectory_set` are needed for labels.
+    """
+    if trajectory_set is not None and drivable is None:
+        raise ValueError("off-road labels need the adapter's drivable rasters")
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}."))
+    try:
+        files: dict[str, BinaryIO] = {name: (tmp / name).open("wb") for name in
+                                      ("rasters.u8", "states.f32", "futures.f32", "future_valid.u8", "onroad.u8")}
+        keys: list[str] = []
+        try:
+            for s in samples:
+                if s.future_xy.shape[0] != future_steps:
+                    raise DataFormatError(f"sample {s.key} has {s.future_xy.shape[0]} future frames, expected {future_steps}",
+                                          dataset=s.dataset)
+                files["rasters.u8"].write(rasterizer.render(s).tobytes())
+                files["states.f32"].write(np.array([s.speed_mps, s.accel_mps2, s.yaw_rate_radps], np.float32).tobytes())
+                files["futures.f32"].write(s.future_agent_xy.astype(np.float32).tobytes())
+                files["future_valid.u8"].write(s.future_valid.astype(np.uint8).tobytes())
+                if trajectory_set is not None and drivable is not None:
+                    if s.map_ref is None:
+                        from bench.errors import MissingMapError
+
+                        raise MissingMapError(f"sample {s.key} has no map, so off-road labels cannot be computed",
+                                              dataset=s.dataset)
+                    r = offroad_labels(trajectory_set.trajectories, s.present_xy, s.present_yaw, drivable(s.map_ref))
+                    files["onroad.u8"].write(r.astype(np.uint8).tobytes())
+                keys.append(s.key)
+                if progress is not None:
+                    progress(1)
+        finally:
+            for fh in files.values():
+                fh.close()
+        if trajectory_set is None:
+            (tmp / "onroad.u8").unlink()
+        c = rasterizer.config
+        meta = {"format": CACHE_FORMAT, "count": len(keys), "raster": asdict(c), "future_steps": future_steps,
+                "set": None if trajectory_set is None else trajectory_set.metadata(), **(provenance or {})}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
+        (tmp / "keys.json").write_text(json.dumps(keys))
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return len(keys)
+
+
+class FeatureCache:
+    """Read-only, memory-mapped view of a cache folder (see the module docstring)."""
+
+    def __init__(self, folder: Path | str) -> None:
+        self.folder = Path(folder)
+        meta_path = self.folder / "meta.json"
+        if not meta_path.is_file():
+            raise MissingDataError("not a feature cache (no meta.json); build it first", path=self.folder)
+        try:
+            self.meta: dict[str, Any] = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise DataFormatError(f"malformed meta.json ({exc})", path=meta_path) from None
+        if self.meta.get("format") != CACHE_FORMAT:
+            raise DataFormatError(f"cache format {self.meta.get('format')!r}, expected {CACHE_FORMAT}; rebuild it",
+                                  path=self.folder)
+        self.raster_config = RasterConfig(**self.meta["raster"])
+        n, t, c = self.meta["count"], self.meta["future_steps"], self.raster_config
+        self.rasters = self._map("rasters.u8", np.uint8, (n, c.height_px, c.width_px, 3))
+        self.states = self._map("states.f32", np.float32, (n, 3))
+        self.futures = self._map("futures.f32", np.float32, (n, t, 2))
+        self.future_valid = self._map("future_valid.u8", np.uint8, (n, t))
+        k = None if self.meta["set"] is None else self.meta["set"]["size"]
+        self.onroad = None if k is None else self._map("onroad.u8", np.uint8, (n, k))
+        self.keys: list[str] = json.loads((self.folder / "keys.json").read_text())
+
+    def _map(self, name: str, dtype: Any, shape: tuple[int, ...]) -> NDArrayAny:
+        path = self.folder / name
+        expected = int(np.prod(shape)) * np.dtype(dtype).itemsize
+        if not path.is_file() or path.stat().st_size != expected:
+            size = path.stat().st_size if path.is_file() else "missing"
+            raise DataFormatError(f"{name} has {size} bytes, expected {expected} for shape {shape}; rebuild the cache",
+                                  path=path)
+        if expected == 0:
+            return np.zeros(shape, dtype)
+        return np.memmap(path, dtype=dtype, mode="r", shape=shape)
+
+    def __len__(self) -> int:
+        return int(self.meta["count"])

@@ -1,0 +1,347 @@
+"""Trajectory sets: the greedy epsilon-cover, fixed-size anchor sets, and set files.
+
+All trajectories are (N, T, 2) agent-frame futures, metres (agent at the origin heading
++y; SPEC 2.1). The distance is the paper's delta(a, b) = max over the T points of the
+pointwise L2 distance, and a covers b iff delta(a, b) <= epsilon (CoverNet / [S] 3).
+
+Neighbour lists are found without an N x N matrix: delta(a, b) <= eps implies every
+coordinate differs by at most eps, so a KD-tree under the L-infinity norm on a few of the
+points (`PROBE_STEPS` of them) yields a superset of the pairs, which is then filtered
+exactly in vectorised chunks. Greedy selection keeps, per candidate, the number of its
+still-uncovered neighbours and updates it as elements get covered: O(nnz + |K| N).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Final, Literal
+
+import numpy as np
+
+from bench.atomic import atomic_path
+from bench.errors import DataFormatError, MissingDataError, SetMismatchError
+from bench.protocols import Protocol
+from bench.safe_pickle import safe_load_pickle
+from bench.typing import NDArrayAny, NDArrayFloat, NDArrayInt
+
+FORMAT_VERSION: Final = 1
+PROBE_POINTS: Final = 6  # points per trajectory the KD-tree indexes
+PAIR_CHUNK: Final = 400_000  # candidate pairs filtered per vectorised step
+Progress = Callable[[int], None]
+
+
+def trajectory_distance(a: NDArrayFloat, b: NDArrayFloat) -> NDArrayFloat:
+    """delta: (...,) max over points of the L2 distance between (..., T, 2) trajectories."""
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    return np.asarray(np.sqrt((d * d).sum(-1)).max(-1))
+
+
+def _probe(trajectories: NDArrayFloat) -> NDArrayFloat:
+    t = trajectories.shape[1]
+    steps = np.unique(np.linspace(0, t - 1, min(PROBE_POINTS, t)).round().astype(np.int64))
+    return np.ascontiguousarray(trajectories[:, steps].reshape(trajectories.shape[0], -1))
+
+
+def _exact_filter(a: NDArrayFloat, b: NDArrayFloat, i: NDArrayInt, j: NDArrayInt, eps: float) -> NDArrayAny:
+    keep = np.zeros(i.shape[0], dtype=bool)
+    for lo in range(0, i.shape[0], PAIR_CHUNK):
+        hi = lo + PAIR_CHUNK
+        d = a[i[lo:hi]] - b[j[lo:hi]]
+        keep[lo:hi] = ((d * d).sum(-1) <= eps * eps).all(-1)
+    return keep
+
+
+def neighbour_pairs(trajectories: NDArrayFloat, epsilon_m: float) -> tuple[NDArrayInt, NDArrayInt]:
+    """All ordered pairs (i, j), i != j, with delta(i, j) <= epsilon_m (each pair both ways)."""
+    from scipy.spatial import cKDTree
+
+    x = np.ascontiguousarray(trajectories, dtype=np.float64)
+    pairs = cKDTree(_probe(x)).query_pairs(r=epsilon_m, p=np.inf, output_type="ndarray").astype(np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    keep = _exact_filter(x, x, i, j, epsilon_m)
+    i, j = i[keep], j[keep]
+    return np.concatenate([i, j]), np.concatenate([j, i])
+
+
+def greedy_cover(
+    trajectories: NDArrayFloat,
+    epsilon_m: float,
+    *,
+    seed: int = 0,
+    max_size: int | None = None,
+    progress: Progress | None = None,
+) -> NDArrayInt:
+    """Indices into `trajectories` of the greedy epsilon-cover, in pick order.
+
+    Each step takes, among still-uncovered candidates, the one covering the most uncovered
+    trajectories (ties: the lowest position after a seeded shuffle, SPEC 3), then marks it
+    and its neighbours covered, until nothing is uncovered (or `max_size` picks).
+    `progress(n)` is called with the number of newly covered trajectories.
+    """
+    x = np.asarray(trajectories, dtype=np.float64)
+    n = x.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.random.default_rng(seed).permutation(n)
+    src, dst = neighbour_pairs(x[order], epsilon_m)
+    by_src = np.argsort(src, kind="stable")
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n))])
+    adjacency = dst[by_src]
+    uncovered_count = np.diff(indptr) + 1  # itself included
+    covered = np.zeros(n, dtype=bool)
+    score = uncovered_count.astype(np.int64)
+    picks: list[int] = []
+    while not covered.all() and (max_size is None or len(picks) < max_size):
+        best = int(np.argmax(score))
+        picks.append(best)
+        nbrs = adjacency[indptr[best] : indptr[best + 1]]
+        newly = np.concatenate([[best], nbrs[~covered[nbrs]]])
+        covered[newly] = True
+        # every neighbour of a newly covered element now covers one uncovered element fewer
+        touched = np.concatenate([adjacency[indptr[e] : indptr[e + 1]] for e in newly] + [newly])
+        score -= np.bincount(touched, minlength=n)
+        score[covered] = -1  # only uncovered candidates may be picked
+        if progress is not None:
+            progress(int(newly.size))
+    return np.asarray(order[np.asarray(picks, dtype=np.int64)], dtype=np.int64)
+
+
+def coverage(members: NDArrayFloat, trajectories: NDArrayFloat, epsilon_m: float) -> NDArrayAny:
+    """(N,) whether each trajectory lies within epsilon_m of some member (exact test)."""
+    from scipy.spatial import cKDTree
+
+    m = np.ascontiguousarray(members, dtype=np.float64)
+    x = np.ascontiguousarray(trajectories, dtype=np.float64)
+    if m.shape[0] == 0:
+        return np.zeros(x.shape[0], dtype=bool)
+    sparse = cKDTree(_probe(x)).sparse_distance_matrix(cKDTree(_probe(m)), epsilon_m, p=np.inf, output_type="ndarray")
+    i, j = sparse["i"].astype(np.int64), sparse["j"].astype(np.int64)
+    keep = _exact_filter(x, m, i, j, epsilon_m)
+    out = np.zeros(x.shape[0], dtype=bool)
+    out[i[keep]] = True
+    return out
+
+
+def fixed_size_cover(
+    trajectories: NDArrayFloat, size: int, *, seed: int = 0, tolerance_m: float = 0.01
+) -> tuple[NDArrayInt, float]:
+    """The first `size` greedy picks at the largest epsilon whose cover has >= `size`
+    members (bisection to `tolerance_m`), and that epsilon (SPEC 3: 16 / 64 anchors)."""
+    x = np.asarray(trajectories, dtype=np.float64)
+    if size > x.shape[0]:
+        raise ValueError(f"fixed_size_cover: {size} anchors from {x.shape[0]} trajectories")
+    lo, hi = 0.0, 2 * float(np.sqrt((x * x).sum(-1)).max()) + 1.0  # at hi one trajectory covers all
+    while hi - lo > tolerance_m:
+        mid = (lo + hi) / 2
+        # with at most `size` picks, fewer than `size` means the cover is complete below `size`
+        if greedy_cover(x, mid, seed=seed, max_size=size).size >= size:
+            lo = mid
+        else:
+            hi = mid
+    return greedy_cover(x, lo, seed=seed, max_size=size), lo
+
+
+def kmeans_anchors(trajectories: NDArrayFloat, size: int, *, seed: int = 0, iterations: int = 50) -> NDArrayFloat:
+    """(size, T, 2) k-means centres of the flattened trajectories (MultiPath's anchors),
+    k-means++ initialisation with a seeded generator, Lloyd iterations."""
+    x = np.asarray(trajectories, dtype=np.float64).reshape(trajectories.shape[0], -1)
+    rng = np.random.default_rng(seed)
+    centres = [x[rng.integers(x.shape[0])]]
+    d2 = ((x - centres[0]) ** 2).sum(1)
+    for _ in range(1, size):
+        centres.append(x[rng.choice(x.shape[0], p=d2 / d2.sum())] if d2.sum() > 0 else x[rng.integers(x.shape[0])])
+        d2 = np.minimum(d2, ((x - centres[-1]) ** 2).sum(1))
+    c = np.stack(centres)
+    for _ in range(iterations):
+        dist = (x * x).sum(1)[:, None] - 2 * x @ c.T + (c * c).sum(1)[None]
+        assign = dist.argmin(1)
+        sums = np.zeros_like(c)
+        np.add.at(sums, assign, x)
+        counts = np.bincount(assign, minlength=size)[:, None]
+        new = np.where(counts > 0, sums / np.maximum(counts, 1), c)
+        if np.allclose(new, c):
+            break
+        c = new
+    return np.asarray(c.reshape(size, *trajectories.shape[1:]), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class TrajectorySet:
+    """A trajectory set and where it came from.
+
+    Attributes:
+        trajectories: (K, T, 2) agent-frame metres, in pick order (greedy) or centre order.
+        epsilon_m: the cover radius (None for k-means sets).
+        method: `greedy`, `greedy_truncated`, `kmeans` or `devkit_pkl`.
+        dataset, protocol: what the source futures were cut from.
+        hz, future_steps: the protocol's sampling, which any use must match.
+        source_samples: number of training futures the set was built from.
+        seed: shuffle / initialisation seed.
+        extra: anything else worth recording (coverage, build time).
+    """
+
+    trajectories: NDArrayFloat
+    epsilon_m: float | None
+    method: str
+    dataset: str
+    protocol: str
+    hz: float
+    future_steps: int
+    source_samples: int
+    seed: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        t = np.ascontiguousarray(self.trajectories, dtype=np.float64)
+        if t.ndim != 3 or t.shape[1:] != (self.future_steps, 2):
+            raise ValueError(f"TrajectorySet: expected (K, {self.future_steps}, 2) trajectories, got {t.shape}")
+        t.setflags(write=False)
+        object.__setattr__(self, "trajectories", t)
+
+    @property
+    def size(self) -> int:
+        """|K|."""
+        return int(self.trajectories.shape[0])
+
+    @property
+    def horizon_s(self) -> float:
+        """Seconds covered by each trajectory."""
+        return self.future_steps / self.hz
+
+    def metadata(self) -> dict[str, Any]:
+        """Everything but the trajectories, JSON-ready."""
+        meta = {k: v for k, v in asdict(self).items() if k != "trajectories"}
+        meta.update(format_version=FORMAT_VERSION, size=self.size, horizon_s=self.horizon_s)
+        return meta
+
+    def check_protocol(self, protocol: Protocol, *, source: str | Path | None = None) -> None:
+        """Refuse a set whose sampling differs from `protocol`'s."""
+        if abs(self.hz - protocol.hz) > 1e-9 or self.future_steps != protocol.future_steps:
+            raise SetMismatchError(
+                f"set was built for protocol {self.protocol} ({self.future_steps} steps at {self.hz:g} Hz) and cannot be "
+                f"used with {protocol.name} ({protocol.future_steps} steps at {protocol.hz:g} Hz)",
+                path=source,
+            )
+
+
+def save_trajectory_set(ts: TrajectorySet, path: Path) -> None:
+    """Write `ts` as a versioned .npz (trajectories + JSON metadata), atomically."""
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(tmp, trajectories=ts.trajectories.astype(np.float32),
+                            metadata=np.frombuffer(json.dumps(ts.metadata()).encode(), dtype=np.uint8))
+
+
+def load_trajectory_set(path: str | Path, protocol: Protocol | None = None) -> TrajectorySet:
+    """Read a set file (ours, .npz) or a nuscenes-devkit CoverNet set (.pkl: a pickled list
+    of 12 x 2 trajectories, 6 s at 2 Hz), refusing one built for another protocol."""
+    p = Path(path)
+    if not p.is_file():
+        raise MissingDataError("trajectory-set file does not exist", path=p)
+    ts = _load_devkit_pkl(p) if p.suffix == ".pkl" else _load_npz(p)
+    if protocol is not None:
+        ts.check_protocol(protocol, source=p)
+    return ts
+
+
+def _load_npz(p: Path) -> TrajectorySet:
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            trajectories = np.asarray(z["trajectories"], dtype=np.float64)
+            meta = json.loads(bytes(z["metadata"]).decode())
+    except (OSError, ValueError, KeyError, EOFError, json.JSONDecodeError) as exc:
+        raise DataFormatError(f"not a trajectory-set file ({type(exc).__name__}: {exc})", path=p) from None
+    version = meta.get("format_version")
+    if version != FORMAT_VERSION:
+        raise SetMismatchError(f"set file format version {version!r}; this trajset-bench reads version {FORMAT_VERSION}",
+                               path=p)
+    fields = {k: meta[k] for k in ("epsilon_m", "method", "dataset", "protocol", "hz", "future_steps", "source_samples",
+                                   "seed", "extra")}
+    try:
+        return TrajectorySet(trajectories=trajectories, **fields)
+    except ValueError as exc:
+        raise DataFormatError(str(exc), path=p) from None
+
+
+DEVKIT_SET_SHAPE: Final = (12, 2)
+
+
+def _load_devkit_pkl(p: Path) -> TrajectorySet:
+    obj = safe_load_pickle(p)
+    if not isinstance(obj, (list, np.ndarray)) or len(obj) == 0:
+        raise DataFormatError("expected a non-empty list of 12 x 2 trajectories", path=p)
+    try:
+        traj = np.asarray(obj, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise DataFormatError("the list holds something other than 12 x 2 numeric trajectories", path=p) from None
+    if traj.ndim != 3 or traj.shape[1:] != DEVKIT_SET_SHAPE:
+        raise DataFormatError(f"expected trajectories of shape 12 x 2, got {list(traj.shape[1:])}", path=p)
+    if not np.isfinite(traj).all():
+        raise DataFormatError("NaN or infinite coordinates", path=p)
+    stem_eps = p.stem.removeprefix("epsilon_")
+    eps = float(stem_eps) if stem_eps.replace(".", "", 1).isdigit() else None
+    return TrajectorySet(traj, eps, "devkit_pkl", "nuscenes", "nuscenes_challenge", 2.0, 12, 0,
+                         extra={"source_file": p.name})
+
+
+def futures_in_agent_frame(samples: Iterable[Any], future_steps: int) -> NDArrayFloat:
+    """(N, T, 2) agent-frame futures of the samples whose future is fully observed."""
+    out = [s.future_agent_xy for s in samples if s.future_valid.all() and s.future_xy.shape[0] == future_steps]
+    return np.stack(out) if out else np.zeros((0, future_steps, 2))
+
+
+def build_trajectory_set(
+    samples: Iterable[Any],
+    protocol: Protocol,
+    *,
+    dataset: str,
+    epsilon_m: float | None = None,
+    size: int | None = None,
+    method: Literal["greedy", "kmeans"] = "greedy",
+    max_samples: int | None = None,
+    seed: int = 0,
+    progress: Progress | None = None,
+    on_total: Callable[[int], None] | None = None,
+) -> TrajectorySet:
+    """A set from the samples' fully observed agent-frame futures.
+
+    `greedy` with `epsilon_m`: the full cover. `greedy` with `size`: the first `size` picks
+    at the bisected epsilon (`fixed_size_cover`). `kmeans` with `size`: k-means centres.
+    `max_samples` draws a seeded subset of the futures first (the paper: 60,000 on Argoverse).
+    `on_total(n)` receives the number of futures before the cover starts.
+    """
+    import time
+
+    if method == "greedy" and (epsilon_m is None) == (size is None):
+        raise ValueError("a greedy set needs exactly one of an epsilon (the full cover) or a size (a truncated cover)")
+    if method == "kmeans" and (size is None or epsilon_m is not None):
+        raise ValueError("a k-means set needs a size and no epsilon")
+    if epsilon_m is not None and epsilon_m <= 0:
+        raise ValueError(f"epsilon must be positive, got {epsilon_m}")
+    futures = futures_in_agent_frame(samples, protocol.future_steps)
+    if max_samples is not None and futures.shape[0] > max_samples:
+        futures = futures[np.sort(np.random.default_rng(seed).choice(futures.shape[0], max_samples, replace=False))]
+    if futures.shape[0] == 0:
+        raise MissingDataError(f"no fully observed futures to build a set from ({dataset})", dataset=dataset)
+    if on_total is not None:
+        on_total(int(futures.shape[0]))
+    start = time.perf_counter()
+    extra: dict[str, Any] = {}
+    if method == "kmeans":
+        assert size is not None
+        members = kmeans_anchors(futures, size, seed=seed)
+        kind = "kmeans"
+    elif size is not None:
+        idx, epsilon_m = fixed_size_cover(futures, size, seed=seed)
+        members, kind = futures[idx], "greedy_truncated"
+    else:
+        assert epsilon_m is not None
+        idx = greedy_cover(futures, epsilon_m, seed=seed, progress=progress)
+        members, kind = futures[idx], "greedy"
+    extra["build_s"] = round(time.perf_counter() - start, 3)
+    if epsilon_m is not None:
+        extra["coverage"] = float(coverage(members, futures, epsilon_m).mean())
+    return TrajectorySet(members, epsilon_m, kind, dataset, protocol.name, protocol.hz, protocol.future_steps,
+                         int(futures.shape[0]), seed, extra)
