@@ -237,6 +237,34 @@ def cmd_sets_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_features_build(args: argparse.Namespace) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from bench.feature_cache import build_feature_cache
+    from bench.harness import open_dataset
+    from bench.raster import Rasterizer, get_raster_config
+    from bench.trajsets import load_trajectory_set
+
+    adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
+                           prediction_scenes=args.prediction_scenes)
+    trajectory_set = None if args.set is None else load_trajectory_set(args.set, adapter.protocol)
+    rasterizer = Rasterizer(get_raster_config(args.preset), adapter.load_map)
+    start = time.perf_counter()
+    with tqdm(desc=f"features {adapter.name}/{adapter.split}", unit="sample", file=sys.stderr,
+              disable=not sys.stderr.isatty(), leave=False) as bar:
+        n = build_feature_cache(iter(adapter), args.out, rasterizer=rasterizer, drivable=adapter.drivable_raster,
+                                trajectory_set=trajectory_set, future_steps=adapter.protocol.future_steps,
+                                provenance={"dataset": adapter.name, "split": adapter.split,
+                                            "protocol": adapter.protocol.name, "dataroot": str(adapter.dataroot)},
+                                progress=bar.update)
+    wall = time.perf_counter() - start
+    labels = f", off-road labels for {trajectory_set.size} set trajectories" if trajectory_set else ""
+    print(f"wrote {args.out}: {n} samples, preset {args.preset}{labels}, {wall:.1f} s ({n / max(wall, 1e-9):.0f} samples/s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for the `--help` tests)."""
     parser = argparse.ArgumentParser(prog="trajset-bench", description=__doc__.splitlines()[0] + " Re-run the tables of "
@@ -304,6 +332,16 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--epsilon", type=float, default=None, help="radius for the coverage measurement (default: the set's)")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(func=cmd_sets_info)
+
+    feats = sub.add_parser("features", help="cache model inputs (rasters, states, futures, off-road labels)")
+    feats_sub = feats.add_subparsers(dest="features_command", required=True)
+    fb = feats_sub.add_parser("build", help="render and label a split into a memory-mapped cache folder")
+    _add_dataset_options(fb)
+    fb.add_argument("--preset", choices=("paper", "paper_narrow", "devkit", "cpu"), default="paper",
+                    help="raster geometry (default paper; cpu for the embedded CPU configs)")
+    fb.add_argument("--set", type=Path, default=None, help="trajectory-set file: also store its off-road labels r[k]")
+    fb.add_argument("--out", type=Path, required=True, help="cache folder (replaced atomically)")
+    fb.set_defaults(func=cmd_features_build)
 
     table = sub.add_parser("table", help="regenerate a paper table as CSV")
     table.add_argument("name", choices=("main",), help="which table (main = tab:main-results)")

@@ -179,6 +179,7 @@ def test_unknown_method_and_dataset(capsys):
 
 def test_core_imports_without_torch_or_devkits():
     code = ("import sys, bench.schema, bench.metrics, bench.geometry, bench.protocols, bench.registry, bench.kinematics, "
-            "bench.harness, bench.tables, bench.cli; bad = [m for m in ('torch', 'nuscenes', 'av2') if m in sys.modules]; "
+            "bench.harness, bench.tables, bench.cli, bench.raster, bench.mapcanvas, bench.trajsets, bench.feature_cache, "
+            "bench.drivable; bad = [m for m in ('torch', 'nuscenes', 'av2') if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,0 +1,82 @@
+"""torch access to a feature cache: a Dataset over the memory-mapped arrays and a seeded
+DataLoader (workers, optional DistributedSampler) for training and evaluation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from bench.feature_cache import FeatureCache
+
+# ImageNet statistics (SPEC 2.3: divide by 255, then normalise as the pretrained weights expect)
+IMAGENET_MEAN: Final = (0.485, 0.456, 0.406)
+IMAGENET_STD: Final = (0.229, 0.224, 0.225)
+
+
+class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
+    """Items of a feature cache as tensors.
+
+    Each item: `image` (3, H, W) float32 normalised, `state` (3,) speed / acceleration /
+    yaw rate, `future` (T, 2) agent-frame metres, `future_valid` (T,) bool, `index` (),
+    and `onroad` (K,) float32 when the cache has labels. The memory maps are opened lazily
+    in each worker process.
+    """
+
+    def __init__(self, folder: Path | str, indices: np.ndarray | None = None) -> None:
+        self.folder = Path(folder)
+        self._cache: FeatureCache | None = None
+        n = len(self.cache)
+        self.indices = np.arange(n) if indices is None else np.asarray(indices, dtype=np.int64)
+        self._mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+        self._std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+
+    @property
+    def cache(self) -> FeatureCache:
+        """The memory-mapped cache (opened on first use in this process)."""
+        if self._cache is None:
+            self._cache = FeatureCache(self.folder)
+        return self._cache
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_cache"] = None  # memory maps do not cross process boundaries
+        return state
+
+    def __len__(self) -> int:
+        return int(self.indices.shape[0])
+
+    def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
+        i = int(self.indices[item])
+        c = self.cache
+        image = torch.from_numpy(np.array(c.rasters[i])).permute(2, 0, 1).float().div_(255.0)
+        out = {
+            "image": (image - self._mean) / self._std,
+            "state": torch.from_numpy(np.array(c.states[i])),
+            "future": torch.from_numpy(np.array(c.futures[i])),
+            "future_valid": torch.from_numpy(np.array(c.future_valid[i]).astype(bool)),
+            "index": torch.tensor(i),
+        }
+        if c.onroad is not None:
+            out["onroad"] = torch.from_numpy(np.array(c.onroad[i]).astype(np.float32))
+        return out
+
+
+def make_loader(
+    dataset: CachedFeatures,
+    *,
+    batch_size: int,
+    shuffle: bool,
+    seed: int,
+    workers: int = 0,
+    sampler: Sampler[int] | None = None,
+    epoch: int = 0,
+) -> DataLoader[dict[str, torch.Tensor]]:
+    """A DataLoader whose order depends only on (seed, epoch) (and the sampler's rank).
+    Items are deterministic functions of the cache, so workers need no seeding."""
+    generator = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
+    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle and sampler is None, sampler=sampler,
+                      num_workers=workers, generator=generator, persistent_workers=False)
