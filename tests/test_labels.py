@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import tempfile
 from itertools import islice
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -87,3 +89,28 @@ def test_interrupted_cache_build_leaves_nothing(embedded_root, tmp_path):
         build_feature_cache(dies(), tmp_path / "cache", rasterizer=Rasterizer(get_raster_config("cpu"), adapter.load_map),
                             future_steps=30)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("dataset", "train", "val"), [("nuscenes", "mini_train", "mini_val"), ("argoverse2", "train", "val")])
+def test_sets_rasters_and_labels_on_every_embedded_dataset(dataset, train, val, embedded_root):
+    from bench.drivable import offroad_modes
+    from bench.feature_cache import FeatureCache, build_feature_cache
+    from bench.harness import open_dataset
+    from bench.raster import Rasterizer, get_raster_config
+    from bench.trajsets import build_trajectory_set
+
+    train_ds = open_dataset(dataset, None, train)
+    ts = build_trajectory_set(train_ds, train_ds.protocol, dataset=dataset, epsilon_m=3.0)
+    assert ts.size > 5 and ts.extra["coverage"] == 1.0
+    val_ds = open_dataset(dataset, None, val)
+    samples = list(islice(val_ds, 8))
+    with tempfile.TemporaryDirectory() as tmp:
+        build_feature_cache(samples, Path(tmp) / "c", rasterizer=Rasterizer(get_raster_config("cpu"), val_ds.load_map),
+                            drivable=val_ds.drivable_raster, trajectory_set=ts, future_steps=val_ds.protocol.future_steps)
+        cache = FeatureCache(Path(tmp) / "c")
+        onroad = np.asarray(cache.onroad, dtype=bool)
+    assert 0.0 < onroad.mean() < 1.0
+    # the label of a set trajectory equals the DAC rule applied to the same trajectory as a prediction
+    s = samples[0]
+    as_prediction = s.to_global(ts.trajectories)
+    assert np.array_equal(onroad[0], ~offroad_modes(as_prediction, val_ds.drivable_raster(s.map_ref)))
