@@ -64,11 +64,53 @@ def cmd_data_summary(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from bench.train_config import load_config
+    from bench.training import train_run
+
+    config = load_config(args.config, dataset=args.dataset, epochs=args.epochs, seed=args.seed, workers=args.workers,
+                         backbone_weights=args.backbone_weights, train_fraction=args.train_fraction)
+    out = args.out or Path("runs") / f"{config.name}-{config.dataset}-seed{config.seed}"
+    summary = train_run(config, out, dataroot=args.dataroot, resume=args.resume, progress=not args.json)
+    if summary["world"] > 1 and int(__import__("os").environ.get("RANK", "0")) != 0:
+        return 0
+    print(json.dumps(summary) if args.json else
+          f"trained {config.name} ({config.method}) into {out}: {summary['epochs']} epochs, final loss "
+          f"{summary['final_loss']:.4f}, {summary['samples_per_s']:.0f} samples/s, backbone {summary['weights_origin']}")
+    return 0
+
+
+def cmd_eval_run(args: argparse.Namespace) -> int:
+    from bench.training import evaluate_run
+
+    metrics = evaluate_run(args.run, split=args.run_split, flavour=args.flavour)
+    if int(__import__("os").environ.get("RANK", "0")) != 0:
+        return 0
+    if args.json:
+        print(json.dumps(metrics))
+        return 0
+    print(f"trajset-bench eval --run {args.run}")
+    for key in ("dataset", "split", "method", "config", "set_size", "flavour", "samples"):
+        print(f"  {key:<14} {metrics[key]}")
+    for k in (1, 5, 10):
+        print(f"  k={k:<3} minADE {metrics[f'minADE_{k}']:.4f}  minFDE {metrics[f'minFDE_{k}']:.4f}  "
+              f"MissRate_2m {metrics[f'MissRate_{k}_2']:.4f}")
+    if "DAC_1" in metrics:
+        print("  " + "  ".join(f"DAC_{k} {metrics[f'DAC_{k}']:.4f}" for k in (1, 5, 6, 10)))
+    if "residual_l1" in metrics:
+        print(f"  residual l1 {metrics['residual_l1']:.4f}  linf {metrics['residual_linf']:.4f}")
+    return 0
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     from bench.harness import evaluate_method, evaluate_submission, open_dataset
 
+    if args.run is not None:
+        if args.method is not None or args.submission is not None:
+            raise BenchError("--run scores a trained run; do not combine it with --method or --submission")
+        return cmd_eval_run(args)
     if (args.method is None) == (args.submission is None):
-        raise BenchError("give exactly one of --method or --submission")
+        raise BenchError("give exactly one of --method, --submission or --run")
     if args.dataset is None:
         raise BenchError("--dataset is required")
     if args.submission is not None and args.dataset != "nuscenes":
@@ -295,14 +337,33 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--dac", choices=("auto", "on", "off"), default="auto",
                     help="drivable-area compliance DAC_k (k = 1, 5, 6, 10): auto = when the split has maps (default), "
                          "on = require maps, off = skip; nuscenes_devkit flavour tests the devkit's 200-point spline")
+    ev.add_argument("--run", type=Path, default=None, help="a trained run directory (from `trajset-bench train`)")
+    ev.add_argument("--run-split", default="val", choices=("val", "train"), help="with --run: which cached split (default val)")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=cmd_eval)
+
+    tr = sub.add_parser("train", help="train a learned method (CoverNet, MultiPath, MTP) from a config")
+    tr.add_argument("--config", required=True,
+                    help="a named config (covernet_cpu, multipath_cpu, mtp_cpu, covernet_paper_argoverse_eps2, ...) "
+                         "or a JSON file of TrainConfig fields")
+    tr.add_argument("--dataset", choices=list_datasets(), default=None, help="override the config's dataset")
+    tr.add_argument("--dataroot", type=Path, default=None, help="dataset folder (default: the embedded dataset)")
+    tr.add_argument("--out", type=Path, default=None, help="run directory (default runs/<config>-<dataset>-seed<seed>)")
+    tr.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
+    tr.add_argument("--epochs", type=int, default=None, help="override the number of epochs")
+    tr.add_argument("--seed", type=int, default=None, help="override the seed")
+    tr.add_argument("--workers", type=int, default=None, help="DataLoader worker processes")
+    tr.add_argument("--train-fraction", type=float, default=None, help="train on a nested seeded fraction of the split")
+    tr.add_argument("--backbone-weights", default=None,
+                    help="local torchvision state dict for the ResNet backbone (default: seeded random init)")
+    tr.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    tr.set_defaults(func=cmd_train)
 
     ras = sub.add_parser("raster", help="write one sample's bird's-eye-view input raster as a PNG")
     _add_dataset_options(ras)
     ras.add_argument("--index", type=int, required=True, help="sample index in the split's deterministic order")
     ras.add_argument("--out", type=Path, required=True, help="output .png (written atomically)")
-    ras.add_argument("--preset", choices=("paper", "paper_narrow", "devkit", "cpu"), default="paper",
+    ras.add_argument("--preset", choices=("paper", "paper_narrow", "devkit", "cpu", "tiny"), default="paper",
                      help="geometry: paper = 0.25 m/px 400x400, agent at row 320 col 200 (default); paper_narrow = "
                           "400x200, col 100; devkit = nuscenes-devkit's 0.1 m/px 500x500; cpu = 0.5 m/px 200x200")
     ras.add_argument("--fade", choices=("saturation", "value"), default=None,
@@ -337,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     feats_sub = feats.add_subparsers(dest="features_command", required=True)
     fb = feats_sub.add_parser("build", help="render and label a split into a memory-mapped cache folder")
     _add_dataset_options(fb)
-    fb.add_argument("--preset", choices=("paper", "paper_narrow", "devkit", "cpu"), default="paper",
+    fb.add_argument("--preset", choices=("paper", "paper_narrow", "devkit", "cpu", "tiny"), default="paper",
                     help="raster geometry (default paper; cpu for the embedded CPU configs)")
     fb.add_argument("--set", type=Path, default=None, help="trajectory-set file: also store its off-road labels r[k]")
     fb.add_argument("--out", type=Path, required=True, help="cache folder (replaced atomically)")

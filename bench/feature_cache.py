@@ -8,7 +8,9 @@ Layout of a cache folder (written into a temporary sibling, then renamed):
 - `futures.f32`: (N, T, 2) agent-frame ground truth, metres; `future_valid.u8`: (N, T);
 - `onroad.u8`: (N, K) r[k] = 1 when set trajectory k lies wholly in the drivable area
   (present only when built with a trajectory set);
-- `keys.json`: the samples' `{agent}_{frame}` keys, in order.
+- `poses.f64`: (N, 3) present x, y (global metres) and yaw (radians), to map agent-frame
+  predictions back for DAC;
+- `keys.json`, `map_refs.json`: the samples' `{agent}_{frame}` keys and map references.
 """
 
 from __future__ import annotations
@@ -56,8 +58,9 @@ def build_feature_cache(
     tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}."))
     try:
         files: dict[str, BinaryIO] = {name: (tmp / name).open("wb") for name in
-                                      ("rasters.u8", "states.f32", "futures.f32", "future_valid.u8", "onroad.u8")}
+                                      ("rasters.u8", "states.f32", "futures.f32", "future_valid.u8", "onroad.u8", "poses.f64")}
         keys: list[str] = []
+        map_refs: list[dict[str, str] | None] = []
         try:
             for s in samples:
                 if s.future_xy.shape[0] != future_steps:
@@ -67,6 +70,7 @@ def build_feature_cache(
                 files["states.f32"].write(np.array([s.speed_mps, s.accel_mps2, s.yaw_rate_radps], np.float32).tobytes())
                 files["futures.f32"].write(s.future_agent_xy.astype(np.float32).tobytes())
                 files["future_valid.u8"].write(s.future_valid.astype(np.uint8).tobytes())
+                files["poses.f64"].write(np.array([*s.present_xy, s.present_yaw], np.float64).tobytes())
                 if trajectory_set is not None and drivable is not None:
                     if s.map_ref is None:
                         from bench.errors import MissingMapError
@@ -76,6 +80,7 @@ def build_feature_cache(
                     r = offroad_labels(trajectory_set.trajectories, s.present_xy, s.present_yaw, drivable(s.map_ref))
                     files["onroad.u8"].write(r.astype(np.uint8).tobytes())
                 keys.append(s.key)
+                map_refs.append(None if s.map_ref is None else asdict(s.map_ref))
                 if progress is not None:
                     progress(1)
         finally:
@@ -88,6 +93,7 @@ def build_feature_cache(
                 "set": None if trajectory_set is None else trajectory_set.metadata(), **(provenance or {})}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
         (tmp / "keys.json").write_text(json.dumps(keys))
+        (tmp / "map_refs.json").write_text(json.dumps(map_refs))
         if out_dir.exists():
             shutil.rmtree(out_dir)
         os.replace(tmp, out_dir)
@@ -118,9 +124,12 @@ class FeatureCache:
         self.states = self._map("states.f32", np.float32, (n, 3))
         self.futures = self._map("futures.f32", np.float32, (n, t, 2))
         self.future_valid = self._map("future_valid.u8", np.uint8, (n, t))
+        self.poses = self._map("poses.f64", np.float64, (n, 3))
         k = None if self.meta["set"] is None else self.meta["set"]["size"]
         self.onroad = None if k is None else self._map("onroad.u8", np.uint8, (n, k))
         self.keys: list[str] = json.loads((self.folder / "keys.json").read_text())
+        self.map_refs: list[MapRef | None] = [None if r is None else MapRef(**r)
+                                              for r in json.loads((self.folder / "map_refs.json").read_text())]
 
     def _map(self, name: str, dtype: Any, shape: tuple[int, ...]) -> NDArrayAny:
         path = self.folder / name

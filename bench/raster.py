@@ -91,12 +91,14 @@ RASTER_PRESETS: Final[dict[str, RasterConfig]] = {
                      fade="value", lane_thickness_px=5),
         RasterConfig(name="cpu", resolution_m=0.5, height_px=200, width_px=200, agent_row=160, agent_col=100,
                      lane_thickness_px=1),
+        RasterConfig(name="tiny", resolution_m=1.0, height_px=100, width_px=100, agent_row=80, agent_col=50,
+                     lane_thickness_px=1),
     )
 }
 
 
 def get_raster_config(name: str, **overrides: object) -> RasterConfig:
-    """A preset (`paper`, `paper_narrow`, `devkit`, `cpu`) with optional field overrides."""
+    """A preset (`paper`, `paper_narrow`, `devkit`, `cpu`, `tiny`) with optional field overrides."""
     if name not in RASTER_PRESETS:
         raise UnknownNameError(f"unknown raster preset {name!r}; known: {', '.join(RASTER_PRESETS)}")
     return replace(RASTER_PRESETS[name], **overrides)  # type: ignore[arg-type]

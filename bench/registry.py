@@ -24,6 +24,14 @@ METHODS: Final[dict[str, str]] = {
 }
 
 
+# Learned methods: a head (methods.head.Head) on the shared trunk, trained by bench.training.
+LEARNED: Final[dict[str, str]] = {
+    "covernet": "methods.covernet:CoverNetHead",
+    "multipath": "methods.multipath:MultiPathHead",
+    "mtp": "baselines.mtp:MTPHead",
+}
+
+
 def resolve(table: dict[str, str], name: str, kind: str) -> Any:
     """Import and return the object registered under `name` in `table`."""
     try:
@@ -42,6 +50,11 @@ def get_dataset(name: str) -> Any:
 def get_method(name: str) -> Any:
     """The method class registered as `name`."""
     return resolve(METHODS, name, "method")
+
+
+def get_learned(name: str) -> Any:
+    """The head class of the learned method `name`."""
+    return resolve(LEARNED, name, "learned method")
 
 
 def list_methods() -> list[str]:

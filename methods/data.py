@@ -11,6 +11,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from bench.feature_cache import FeatureCache
+from bench.typing import NDArrayAny
 
 # ImageNet statistics (SPEC 2.3: divide by 255, then normalise as the pretrained weights expect)
 IMAGENET_MEAN: Final = (0.485, 0.456, 0.406)
@@ -26,7 +27,7 @@ class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
     in each worker process.
     """
 
-    def __init__(self, folder: Path | str, indices: np.ndarray | None = None) -> None:
+    def __init__(self, folder: Path | str, indices: NDArrayAny | None = None) -> None:
         self.folder = Path(folder)
         self._cache: FeatureCache | None = None
         n = len(self.cache)

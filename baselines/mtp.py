@@ -1,0 +1,37 @@
+"""MTP (Cui et al.) as nuscenes-devkit defines it: M modes of N 2-D points and M mode
+logits from the shared trunk; its loss matches modes by final-point angle, then mean L2."""
+
+from __future__ import annotations
+
+import torch
+
+from methods.head import Head
+from methods.losses import mtp_loss
+
+
+class MTPHead(Head):
+    """M (2N) + M outputs: the modes' points (agent frame, metres), then M logits."""
+
+    name = "mtp"
+    needs_set = False
+
+    @property
+    def output_dim(self) -> int:
+        return self.config.mtp_modes * (2 * self.future_steps + 1)
+
+    def split(self, outputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(logits (B, M), trajectories (B, M, T, 2)) in the devkit's layout."""
+        m = self.config.mtp_modes
+        return outputs[:, -m:], outputs[:, :-m].reshape(outputs.shape[0], m, self.future_steps, 2)
+
+    def loss(self, outputs: torch.Tensor, batch: dict[str, torch.Tensor],
+             generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        logits, trajectories = self.split(outputs)
+        total, ce, reg = mtp_loss(logits, trajectories, batch["future"],
+                                  angle_threshold_deg=self.config.mtp_angle_threshold_deg,
+                                  regression_weight=self.config.regression_weight, generator=generator)
+        return total, {"ce": float(ce.detach()), "smooth_l1": float(reg.detach())}
+
+    def decode(self, outputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits, trajectories = self.split(outputs)
+        return trajectories, torch.softmax(logits, dim=1)

@@ -1,0 +1,49 @@
+"""The contract of a learned method's head: what the trunk outputs, its loss, and how raw
+outputs become ranked trajectories. The training harness and `eval --run` use only this."""
+
+from __future__ import annotations
+
+import abc
+from typing import Any, ClassVar
+
+import torch
+
+from bench.train_config import TrainConfig
+
+
+class Head(abc.ABC):
+    """A learned method: output size, loss and decoding for one trajectory set / config.
+
+    Args:
+        config: the run's config.
+        trajectory_set: (K, T, 2) agent-frame set (None for MTP), metres.
+        future_steps: T.
+    """
+
+    name: ClassVar[str]
+    needs_set: ClassVar[bool] = True
+
+    def __init__(self, config: TrainConfig, trajectory_set: torch.Tensor | None, future_steps: int) -> None:
+        if self.needs_set and trajectory_set is None:
+            raise ValueError(f"{self.name} needs a trajectory set")
+        self.config = config
+        self.trajectory_set = trajectory_set
+        self.future_steps = future_steps
+
+    @property
+    @abc.abstractmethod
+    def output_dim(self) -> int:
+        """Raw outputs per sample."""
+
+    @abc.abstractmethod
+    def loss(self, outputs: torch.Tensor, batch: dict[str, torch.Tensor],
+             generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        """(loss to minimise, its named parts as floats) on a batch."""
+
+    @abc.abstractmethod
+    def decode(self, outputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """((B, K, T, 2) agent-frame trajectories, (B, K) probabilities summing to 1)."""
+
+    def diagnostics(self, outputs: torch.Tensor) -> dict[str, Any]:
+        """Per-batch extras for evaluation (MultiPath: residual norms)."""
+        return {}
