@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch.nn import functional as F
+
 
 
 def set_distances(trajectories: torch.Tensor, ground_truth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -21,10 +23,77 @@ def set_distances(trajectories: torch.Tensor, ground_truth: torch.Tensor) -> tup
     return d.mean(-1), d.amax(-1)
 
 
+SEGMENTS = 4
+MAX_PAIRS_PER_SAMPLE = 256  # beyond this many unpruned members, distances are computed in full
+BOUND_SLACK_M = 1e-4  # covers float32 rounding of the exact distances (metres)
+FLOAT32_PRODUCT_ERROR = 1e-5  # relative error bound of |a|^2 + |b|^2 - 2ab in float32, generous
+_SUMMARY_CACHE: dict[tuple[int, tuple[int, ...], int], tuple[NDArrayAny, NDArrayAny]] = {}
+
+
+def segment_summary(trajectories: torch.Tensor) -> NDArrayAny:
+    """(..., 2 SEGMENTS) float32 centroids of consecutive point segments, each scaled by its
+    point count. For two trajectories the Euclidean distance between their summaries is at
+    most T times their mean pointwise distance m: on each segment of n_j points the sum of
+    the pointwise distances is at least n_j times the distance between the segment
+    centroids (the norm of a mean is at most the mean of the norms), and a sum of norms is
+    at least the norm of their concatenation."""
+    x = trajectories.detach().cpu().numpy().astype(np.float32, copy=False)
+    t = x.shape[-2]
+    starts = np.unique(np.linspace(0, t, SEGMENTS + 1).round().astype(np.int64)[:-1])
+    sums = np.add.reduceat(x, starts, axis=-2)  # (..., S, 2): n_j times each segment's centroid
+    return sums.reshape(*x.shape[:-2], -1)
+
+
+def _set_summary(trajectories: torch.Tensor) -> tuple[NDArrayAny, NDArrayAny]:
+    """(summary^T (2 SEGMENTS, K), squared norms (K,)) of a set, kept for the last set seen
+    (a set does not change during training)."""
+    key = (trajectories.data_ptr(), tuple(trajectories.shape), trajectories._version)
+    if key not in _SUMMARY_CACHE:
+        _SUMMARY_CACHE.clear()
+        summary = segment_summary(trajectories)
+        _SUMMARY_CACHE[key] = (np.ascontiguousarray(summary.T), (summary * summary).sum(1))
+    return _SUMMARY_CACHE[key]
+
+
 def closest_index(trajectories: torch.Tensor, ground_truth: torch.Tensor) -> torch.Tensor:
-    """(B,) k* = argmin_k m_k (the first on ties), CoverNet's positive / MultiPath's anchor."""
-    mean, _ = set_distances(trajectories, ground_truth)
-    return mean.argmin(dim=1)
+    """(B,) k* = argmin_k m_k (the first on ties), CoverNet's positive / MultiPath's anchor.
+
+    For a shared (K, T, 2) set this prunes with the lower bound of `segment_summary`
+    (squared, in product form, less a float32 error margin): the member with the smallest
+    bound gives an upper bound u on the minimum, and only members whose bound is <= u get
+    exact distances. The result equals the plain argmin over exact distances; batches with
+    loose bounds are computed in full. The pruning runs in numpy, whose small reductions
+    are far cheaper than torch's on CPU.
+    """
+    b, k, t = ground_truth.shape[0], trajectories.shape[0], ground_truth.shape[1]
+    if trajectories.ndim == 4 or k <= MAX_PAIRS_PER_SAMPLE:
+        return set_distances(trajectories, ground_truth)[0].argmin(dim=1)
+    with torch.no_grad():
+        set_t, set_sq = _set_summary(trajectories)
+        a = segment_summary(ground_truth)
+        a_sq = (a * a).sum(1)
+        # the product in torch: numpy's BLAS threads would spin against torch's afterwards
+        product = torch.mm(torch.from_numpy(a), torch.from_numpy(set_t)).numpy()
+        bound_sq = product  # (B, K) ~ (T L_k)^2, in place: |a|^2 + |b|^2 - 2ab
+        bound_sq *= -2.0
+        bound_sq += a_sq[:, None]
+        bound_sq += set_sq[None]
+        first = torch.from_numpy(bound_sq.argmin(1))
+        d0 = trajectories[first] - ground_truth
+        upper = torch.sqrt((d0 * d0).sum(-1)).mean(-1).numpy() + BOUND_SLACK_M  # exact m of that member
+        margin = FLOAT32_PRODUCT_ERROR * (a_sq + set_sq.max())  # covers rounding in bound_sq
+        flat = np.flatnonzero(bound_sq <= ((t * upper) ** 2 + margin)[:, None])  # row-major: by sample, then member
+        if flat.size > MAX_PAIRS_PER_SAMPLE * b:
+            return set_distances(trajectories, ground_truth)[0].argmin(dim=1)
+        rows_np, members_np = np.divmod(flat, k)
+        rows, members = torch.from_numpy(rows_np), torch.from_numpy(members_np)
+        diff = trajectories[members] - ground_truth[rows]
+        exact = torch.sqrt((diff * diff).sum(-1)).mean(-1).numpy()
+        row_start = np.searchsorted(rows_np, np.arange(b))  # every sample has a pair: its own `first`
+        best = np.minimum.reduceat(exact, row_start)
+        hits = np.flatnonzero(exact == best[rows_np])
+        _, first_hit = np.unique(rows_np[hits], return_index=True)  # the lowest member index on ties
+        return torch.from_numpy(members_np[hits[first_hit]])
 
 
 def covernet_ce(logits: torch.Tensor, trajectory_set: torch.Tensor, ground_truth: torch.Tensor) -> torch.Tensor:
