@@ -337,7 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--dac", choices=("auto", "on", "off"), default="auto",
                     help="drivable-area compliance DAC_k (k = 1, 5, 6, 10): auto = when the split has maps (default), "
                          "on = require maps, off = skip; nuscenes_devkit flavour tests the devkit's 200-point spline")
-    ev.add_argument("--run", type=Path, default=None, help="a trained run directory (from `trajset-bench train`)")
+    ev.add_argument("--run", "--run-dir", dest="run", type=Path, default=None,
+                    help="a trained run directory (from `trajset-bench train`); under torchrun spell it --run-dir, "
+                         "since torchrun's own parser claims --run")
     ev.add_argument("--run-split", default="val", choices=("val", "train"), help="with --run: which cached split (default val)")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.set_defaults(func=cmd_eval)

@@ -14,7 +14,6 @@ import torch
 from torch.nn import functional as F
 
 
-
 def set_distances(trajectories: torch.Tensor, ground_truth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, K) mean m_k and max M_k pointwise L2 between (K, T, 2) or (B, K, T, 2)
     trajectories and (B, T, 2) ground truth."""

@@ -1,0 +1,80 @@
+"""One contract check suite over every registered method, baselines and learned heads:
+output shapes, probabilities summing to 1, no NaN, inputs left unchanged, and the same
+seed giving the same output."""
+
+from __future__ import annotations
+
+from itertools import islice
+
+import numpy as np
+import pytest
+
+from bench.registry import LEARNED, METHODS, get_learned, get_method
+
+
+@pytest.fixture(scope="module")
+def samples(embedded_root):
+    from bench.harness import open_dataset
+
+    adapter = open_dataset("nuscenes", None, "mini_val")
+    return adapter.protocol, list(islice(adapter, 8))
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_baseline_contract(name, samples):
+    protocol, batch = samples
+    before = [s.history_xy.copy() for s in batch]
+    a = get_method(name)(protocol, seed=3).predict(batch)
+    b = get_method(name)(protocol, seed=3).predict(batch)
+    assert a.trajectories.shape[0] == len(batch) and a.trajectories.shape[2:] == (protocol.future_steps, 2)
+    assert np.allclose(a.probabilities.sum(1), 1.0) and np.isfinite(a.trajectories).all()
+    assert np.array_equal(a.trajectories, b.trajectories) and np.array_equal(a.probabilities, b.probabilities)
+    assert all(np.array_equal(x, s.history_xy) for x, s in zip(before, batch, strict=True))
+
+
+@pytest.fixture(scope="module")
+def feature_batch(embedded_root, tmp_path_factory):
+    torch = pytest.importorskip("torch")
+    from bench.feature_cache import build_feature_cache
+    from bench.harness import open_dataset
+    from bench.raster import Rasterizer, get_raster_config
+    from bench.trajsets import build_trajectory_set
+    from methods.data import CachedFeatures
+
+    adapter = open_dataset("argoverse1", None, "val")
+    ts = build_trajectory_set(islice(adapter, 60), adapter.protocol, dataset="argoverse1", epsilon_m=3.0)
+    folder = tmp_path_factory.mktemp("contract") / "f"
+    build_feature_cache(islice(adapter, 6), folder, rasterizer=Rasterizer(get_raster_config("tiny"), adapter.load_map),
+                        drivable=adapter.drivable_raster, trajectory_set=ts, future_steps=30)
+    data = CachedFeatures(folder)
+    batch = {k: torch.stack([data[i][k] for i in range(len(data))]) for k in data[0]}
+    return ts, batch
+
+
+@pytest.mark.parametrize("name", sorted(LEARNED))
+def test_learned_contract(name, feature_batch):
+    import torch
+
+    from bench.train_config import TrainConfig
+    from bench.training import build_model
+
+    ts, batch = feature_batch
+    config = TrainConfig(method=name, hidden=32, mtp_modes=3, offroad_lambda=1.0 if name == "covernet" else 0.0)
+    frozen = {k: v.clone() for k, v in batch.items()}
+
+    def run(seed):
+        head, trunk = build_model(TrainConfig(**{**config.__dict__, "seed": seed}), ts if get_learned(name).needs_set else None, 30)
+        outputs = trunk(batch["image"], batch["state"])
+        return head, outputs
+
+    head, out_a = run(5)
+    _, out_b = run(5)
+    _, out_c = run(6)
+    assert torch.equal(out_a, out_b) and not torch.equal(out_a, out_c)
+    traj, probs = head.decode(out_a)
+    assert traj.shape[0] == 6 and traj.shape[2:] == (30, 2) and probs.shape == traj.shape[:2]
+    assert torch.allclose(probs.sum(1), torch.ones(6)) and torch.isfinite(traj).all()
+    loss, parts = head.loss(out_a, batch, torch.Generator().manual_seed(0))
+    loss.backward()
+    assert torch.isfinite(loss) and all(np.isfinite(v) for v in parts.values())
+    assert all(torch.equal(frozen[k], batch[k]) for k in batch)

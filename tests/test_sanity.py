@@ -1,0 +1,66 @@
+"""Sanity checks on measured numbers after training on the embedded dataset (Argoverse 1.1
+format, 200 training / 100 validation samples, the `tiny` raster): the learned methods beat
+constant velocity, the off-road loss raises the DAC of the top-ranked modes, and
+MultiPath's residuals shrink as its anchor set grows. Nothing here is hard-coded: every
+number is trained and measured in the test."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def trained(embedded_root, tmp_path_factory):
+    """Lazily trained and evaluated runs, shared by the checks below."""
+    from bench.train_config import TrainConfig
+    from bench.training import evaluate_run, train_run
+
+    root = tmp_path_factory.mktemp("sanity")
+    cache: dict[tuple, dict] = {}
+
+    def get(**fields):
+        key = tuple(sorted(fields.items()))
+        if key not in cache:
+            config = TrainConfig(name="sanity", raster="tiny", **fields)
+            run = root / f"run{len(cache)}"
+            train_run(config, run, progress=False)
+            cache[key] = evaluate_run(run)
+        return cache[key]
+
+    return get
+
+
+@pytest.fixture(scope="module")
+def cv_minade5(embedded_root):
+    from bench.harness import evaluate_method, open_dataset
+
+    return evaluate_method(open_dataset("argoverse1", None, "val"), "cv", dac="off").metrics["minADE_5"]
+
+
+def test_covernet_and_multipath_beat_constant_velocity(trained, cv_minade5):
+    covernet = trained(method="covernet", seed=0)
+    multipath = trained(method="multipath", set_epsilon_m=None, set_size=16, seed=0)
+    assert covernet["minADE_5"] < cv_minade5, (covernet["minADE_5"], cv_minade5)
+    assert multipath["minADE_5"] < cv_minade5, (multipath["minADE_5"], cv_minade5)
+
+
+def test_offroad_loss_raises_dac_of_top_modes(trained):
+    top = 3
+    without = np.array([trained(method="covernet", seed=s)["DAC_by_rank"][:top] for s in SEEDS])
+    with_loss = np.array([trained(method="covernet", offroad_lambda=1.0, seed=s)["DAC_by_rank"][:top] for s in SEEDS])
+    assert with_loss.mean() > without.mean(), (with_loss.mean(), without.mean())
+    assert (with_loss[:, 0] >= without[:, 0]).all()  # the most likely mode, seed by seed
+
+
+def test_multipath_residuals_shrink_as_anchors_grow(trained):
+    sizes = (4, 16)
+    runs = [trained(method="multipath", set_epsilon_m=None, set_size=k, seed=0) for k in sizes]
+    runs.append(trained(method="multipath", set_epsilon_m=2.0, seed=0))  # the epsilon = 2 m cover
+    assert [r["set_size"] for r in runs][:2] == list(sizes) and runs[2]["set_size"] > sizes[-1]
+    l1 = [r["residual_l1"] for r in runs]
+    assert l1 == sorted(l1, reverse=True) and l1[0] > l1[-1], l1

@@ -1,0 +1,94 @@
+"""The training harness: determinism, resume after a kill mid-epoch, torchrun DDP with gloo
+(training and sharded evaluation equal a single process), and CLI errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def config_file(tmp_path: Path, name: str, **fields) -> Path:
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps({"name": name, "method": "covernet", "raster": "tiny", "hidden": 64, **fields}))
+    return path
+
+
+def cli(args, env=None, check=True):
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", "bench", *args], capture_output=True, text=True, cwd=REPO,
+                          env=full_env, check=check)
+
+
+def final_weights(run: Path) -> dict:
+    return torch.load(run / "final.pt", weights_only=True)["model"]
+
+
+def same_weights(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_same_seed_same_metrics_and_resume_after_kill(embedded_root, tmp_path):
+    cfg = config_file(tmp_path, "det", epochs=3, offroad_lambda=1.0)
+    a, b, killed = tmp_path / "a", tmp_path / "b", tmp_path / "killed"
+    cli(["train", "--config", str(cfg), "--out", str(a)])
+    cli(["train", "--config", str(cfg), "--out", str(b)])
+    assert same_weights(final_weights(a), final_weights(b))
+    metrics = [json.loads(cli(["eval", "--run", str(r), "--json"]).stdout) for r in (a, b)]
+    assert metrics[0] == metrics[1] and 0 <= metrics[0]["DAC_1"] <= 1
+    # SIGKILL in the middle of the second epoch, then resume
+    died = cli(["train", "--config", str(cfg), "--out", str(killed)], env={"TRAJSET_BENCH_KILL_AT": "1:3"}, check=False)
+    assert died.returncode == -9 and (killed / "checkpoint.pt").is_file() and not (killed / "final.pt").exists()
+    assert torch.load(killed / "checkpoint.pt", weights_only=True)["epoch"] == 0
+    refused = cli(["train", "--config", str(cfg), "--out", str(killed)], check=False)
+    assert refused.returncode == 2 and "--resume" in refused.stderr
+    cli(["train", "--config", str(cfg), "--out", str(killed), "--resume"])
+    assert same_weights(final_weights(a), final_weights(killed))
+    log = [json.loads(line) for line in (killed / "log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in log] == [0, 1, 2] and all(r["samples_per_s"] > 0 for r in log)
+
+
+def torchrun(args, nproc=2):
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", str(nproc), "--master_port", "29517",
+           "-m", "bench", *args]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env, check=True)
+
+
+def test_torchrun_gloo_matches_single_process(embedded_root, tmp_path):
+    cfg = config_file(tmp_path, "ddp", epochs=2, method="multipath", set_epsilon_m=None, set_size=8)
+    single, double = tmp_path / "single", tmp_path / "double"
+    cli(["train", "--config", str(cfg), "--out", str(single)], env={"OMP_NUM_THREADS": "1"})
+    torchrun(["train", "--config", str(cfg), "--out", str(double)])
+    wa, wb = final_weights(single), final_weights(double)
+    assert all(torch.allclose(wa[k], wb[k], atol=1e-5) for k in wa)  # same global batches, summed in another order
+    one = json.loads(cli(["eval", "--run", str(single), "--json"]).stdout)
+    two = json.loads(cli(["eval", "--run", str(double), "--json"]).stdout)
+    assert one["samples"] == two["samples"] == 100
+    assert abs(one["minADE_5"] - two["minADE_5"]) < 1e-3
+    # evaluation sharded over 2 ranks scores every sample once and gives the single-process numbers
+    sharded = torchrun(["eval", "--run-dir", str(single), "--json"])
+    lines = [json.loads(line) for line in sharded.stdout.splitlines() if line.startswith("{")]
+    assert len(lines) == 1 and lines[0] == one
+
+
+def test_training_cli_errors(embedded_root, tmp_path):
+    bad = cli(["train", "--config", "no_such_config"], check=False)
+    assert bad.returncode == 2 and "named configs" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    (tmp_path / "broken.json").write_text('{"name": "x", "epoch": 3}')
+    bad = cli(["train", "--config", str(tmp_path / "broken.json")], check=False)
+    assert bad.returncode == 2 and "unknown config keys ['epoch']" in bad.stderr
+    bad = cli(["eval", "--run", str(tmp_path)], check=False)
+    assert bad.returncode == 2 and "not a finished run" in bad.stderr
+    bad = cli(["train", "--config", "covernet_cpu", "--dataset", "argoverse1", "--dataroot",
+               str(REPO.parent / "shared" / "data" / "argoverse1" / "forecasting_sample"),
+               "--out", str(tmp_path / "nomap")], check=False)
+    assert bad.returncode == 2
