@@ -13,6 +13,8 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from bench.typing import NDArrayAny
+
 
 def set_distances(trajectories: torch.Tensor, ground_truth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, K) mean m_k and max M_k pointwise L2 between (K, T, 2) or (B, K, T, 2)
