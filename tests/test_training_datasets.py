@@ -1,0 +1,36 @@
+"""Every learned method trains and evaluates on every dataset format: a one-epoch run on
+the embedded nuScenes and Argoverse 2 data and on the real Argoverse 2 sensor logs."""
+
+from __future__ import annotations
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+
+def run(tmp_path, dataroot=None, **fields):
+    from bench.train_config import TrainConfig
+    from bench.training import evaluate_run, train_run
+
+    config = TrainConfig(name="short", raster="tiny", epochs=1, hidden=64, **fields)
+    summary = train_run(config, tmp_path / "run", dataroot=dataroot, progress=False)
+    return summary, evaluate_run(tmp_path / "run")
+
+
+@pytest.mark.parametrize(("dataset", "method", "extra"), [
+    ("nuscenes", "mtp", {"set_epsilon_m": None, "mtp_modes": 3}),
+    ("argoverse2", "multipath", {"set_epsilon_m": None, "set_size": 8}),
+    ("nuscenes", "covernet", {"offroad_lambda": 1.0, "ce_weighting": "avoid_nearby"}),
+])
+def test_embedded_datasets(dataset, method, extra, embedded_root, tmp_path):
+    summary, metrics = run(tmp_path, dataset=dataset, method=method, **extra)
+    assert summary["epochs"] == 1 and summary["samples_per_s"] > 0
+    assert metrics["dataset"] == dataset and metrics["samples"] > 50 and 0 <= metrics["DAC_1"] <= 1
+    assert metrics["minADE_5"] <= metrics["minADE_1"] + 1e-9
+
+
+def test_real_argoverse2_sensor_logs(shared_data, tmp_path):
+    summary, metrics = run(tmp_path, shared_data / "av2" / "sensor_logs", dataset="argoverse2", method="covernet",
+                           train_split="sample", val_split="sample", set_epsilon_m=3.0, ce_weighting="wce_max",
+                           wce_tau_m=3.0)
+    assert metrics["samples"] == 461 and metrics["set_size"] > 5 and "DAC_6" in metrics
