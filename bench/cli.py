@@ -15,6 +15,7 @@ from typing import Any, cast
 
 from bench.errors import BenchError
 from bench.metrics import FLAVOURS
+from bench.raster import RASTER_PRESETS
 from bench.registry import list_datasets, list_methods
 from bench.schema import Sample
 
@@ -55,13 +56,17 @@ def cmd_data_summary(args: argparse.Namespace) -> int:
 
     adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
                            prediction_scenes=args.prediction_scenes)
-    summary = adapter.summary().as_dict()
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        for key, value in summary.items():
-            print(f"{key:<14} {value}")
+    _print_mapping(adapter.summary().as_dict(), args.json)
     return 0
+
+
+def _print_mapping(mapping: dict[str, Any], as_json: bool, width: int = 14) -> None:
+    """One JSON object, or one `key value` line per entry."""
+    if as_json:
+        print(json.dumps(mapping))
+        return
+    for key, value in mapping.items():
+        print(f"{key:<{width}} {value}")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -271,11 +276,9 @@ def cmd_sets_info(args: argparse.Namespace) -> int:
         futures = futures_in_agent_frame(adapter, ts.future_steps)
         info["coverage"] = float(coverage(ts.trajectories, futures, eps).mean()) if len(futures) else None
         info["coverage_of"] = f"{adapter.name}/{adapter.split} ({len(futures)} futures) at {eps} m"
-    if args.json:
-        print(json.dumps(info))
-    else:
-        for key, value in info.items():
-            print(f"{key:<15} {'unknown (no source futures recorded; pass --dataset to measure)' if value is None and key == 'coverage' else value}")
+    if info["coverage"] is None and not args.json:
+        info["coverage"] = "unknown (no source futures recorded; pass --dataset to measure)"
+    _print_mapping(info, args.json, width=15)
     return 0
 
 
@@ -365,9 +368,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dataset_options(ras)
     ras.add_argument("--index", type=int, required=True, help="sample index in the split's deterministic order")
     ras.add_argument("--out", type=Path, required=True, help="output .png (written atomically)")
-    ras.add_argument("--preset", choices=("paper", "paper_narrow", "devkit", "cpu", "tiny"), default="paper",
+    ras.add_argument("--preset", choices=tuple(RASTER_PRESETS), default="paper",
                      help="geometry: paper = 0.25 m/px 400x400, agent at row 320 col 200 (default); paper_narrow = "
-                          "400x200, col 100; devkit = nuscenes-devkit's 0.1 m/px 500x500; cpu = 0.5 m/px 200x200")
+                          "400x200, col 100; devkit = nuscenes-devkit's 0.1 m/px 500x500; cpu = 0.5 m/px 200x200; "
+                          "tiny = 1 m/px 100x100 (tests)")
     ras.add_argument("--fade", choices=("saturation", "value"), default=None,
                      help="history fading: saturation (paper) or value (nuscenes-devkit); default: the preset's")
     ras.add_argument("--resolution", type=float, default=None, help="override metres per pixel")
@@ -400,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
     feats_sub = feats.add_subparsers(dest="features_command", required=True)
     fb = feats_sub.add_parser("build", help="render and label a split into a memory-mapped cache folder")
     _add_dataset_options(fb)
-    fb.add_argument("--preset", choices=("paper", "paper_narrow", "devkit", "cpu", "tiny"), default="paper",
+    fb.add_argument("--preset", choices=tuple(RASTER_PRESETS), default="paper",
                     help="raster geometry (default paper; cpu for the embedded CPU configs)")
     fb.add_argument("--set", type=Path, default=None, help="trajectory-set file: also store its off-road labels r[k]")
     fb.add_argument("--out", type=Path, required=True, help="cache folder (replaced atomically)")

@@ -16,9 +16,6 @@ Layout of a cache folder (written into a temporary sibling, then renamed):
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import asdict
 from pathlib import Path
@@ -26,6 +23,7 @@ from typing import Any, BinaryIO, Final
 
 import numpy as np
 
+from bench.atomic import atomic_dir
 from bench.drivable import DrivableRaster, offroad_labels
 from bench.errors import DataFormatError, MissingDataError
 from bench.raster import RasterConfig, Rasterizer
@@ -53,10 +51,7 @@ def build_feature_cache(
     """
     if trajectory_set is not None and drivable is None:
         raise ValueError("off-road labels need the adapter's drivable rasters")
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}."))
-    try:
+    with atomic_dir(Path(out_dir)) as tmp:
         files: dict[str, BinaryIO] = {name: (tmp / name).open("wb") for name in
                                       ("rasters.u8", "states.f32", "futures.f32", "future_valid.u8", "onroad.u8", "poses.f64")}
         keys: list[str] = []
@@ -94,12 +89,6 @@ def build_feature_cache(
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
         (tmp / "keys.json").write_text(json.dumps(keys))
         (tmp / "map_refs.json").write_text(json.dumps(map_refs))
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        os.replace(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return len(keys)
 
 

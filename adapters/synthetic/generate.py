@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Final
 
@@ -14,6 +12,7 @@ from adapters.synthetic.argoverse1_writer import write_argoverse1
 from adapters.synthetic.argoverse2_writer import write_argoverse2
 from adapters.synthetic.nuscenes_writer import write_nuscenes
 from adapters.synthetic.town import build_town
+from bench.atomic import atomic_dir
 
 GENERATOR_VERSION: Final = 1
 MANIFEST: Final = "trajset_embedded.json"
@@ -25,10 +24,7 @@ def generate(out: Path, seed: int = 0) -> dict[str, object]:
     Everything is written into a temporary sibling folder first and renamed into place,
     so an interrupted run leaves no half-written dataset.
     """
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
-    try:
+    with atomic_dir(Path(out)) as tmp:
         town = build_town()
         manifest: dict[str, object] = {
             "generator_version": GENERATOR_VERSION,
@@ -38,12 +34,6 @@ def generate(out: Path, seed: int = 0) -> dict[str, object]:
             "argoverse2": write_argoverse2(town, tmp / "argoverse2", seed),
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return manifest
 
 
