@@ -220,7 +220,10 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
     kill_at = os.environ.get(KILL_ENV)
     for epoch in range(start_epoch, len(phases)):
         phase, phase_epoch = phases[epoch]
-        data = Subset(datasets[phase], _train_indices(len(datasets[phase]), config).tolist())
+        # map-only pretraining sees the whole split (it needs no futures); fine-tuning the fraction
+        n_phase = len(datasets[phase])
+        indices = np.arange(n_phase) if phase == "pretrain" else _train_indices(n_phase, config)
+        data = Subset(datasets[phase], indices.tolist())
         lr = config.lr * config.lr_decay ** phase_epoch
         for group in optimizer.param_groups:
             group["lr"] = lr

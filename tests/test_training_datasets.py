@@ -34,3 +34,16 @@ def test_real_argoverse2_sensor_logs(shared_data, tmp_path):
                            train_split="sample", val_split="sample", set_epsilon_m=3.0, ce_weighting="wce_max",
                            wce_tau_m=3.0)
     assert metrics["samples"] == 461 and metrics["set_size"] > 5 and "DAC_6" in metrics
+
+
+def test_map_only_pretraining_then_fine_tuning_on_a_fraction(embedded_root, tmp_path):
+    import json
+
+    summary, metrics = run(tmp_path, dataset="argoverse1", method="covernet", map_only_epochs=1, offroad_lambda=1.0,
+                           train_fraction=0.25)
+    log = [json.loads(line) for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert [r["phase"] for r in log] == ["pretrain", "train"] and summary["epochs"] == 2
+    assert log[0]["samples"] == 192 and log[1]["samples"] == 32  # all 200 (whole batches), then a quarter
+    assert set(log[0]) >= {"offroad", "loss"} and "ce" in log[1]
+    meta = json.loads((tmp_path / "run" / "features" / "train_maponly" / "meta.json").read_text())
+    assert meta["raster"]["draw_agents"] is False and metrics["samples"] == 100
