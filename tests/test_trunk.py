@@ -28,9 +28,10 @@ def test_backbone_weights_from_a_local_file(tmp_path):
 
 
 def test_outputs_can_be_negative_and_init_is_seeded():
+    state = torch.get_rng_state()
     trunk = seeded_module(lambda: Trunk(TrunkConfig(hidden=32), 50), 0)
     again = seeded_module(lambda: Trunk(TrunkConfig(hidden=32), 50), 0)
-    state = torch.get_rng_state()
+    assert torch.equal(state, torch.get_rng_state()), "building a model must not move the caller's RNG"
     out = trunk(torch.randn(4, 3, 64, 64), torch.randn(4, 3))
     assert (out < 0).any(), "no activation on the output layer (unlike the devkit's ReLU on CoverNet logits)"
     assert all(torch.equal(a, b) for a, b in zip(trunk.state_dict().values(), again.state_dict().values(), strict=True))
