@@ -143,16 +143,27 @@ def prepare_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None,
     return {"train": train, "val": val, "set": final_set, "head_cls": head_cls}
 
 
-def build_model(config: TrainConfig, ts: TrajectorySet | None, future_steps: int) -> tuple[Any, Trunk]:
-    """(head, trunk) with the trunk seeded from the config."""
-    set_tensor = None if ts is None else torch.tensor(np.array(ts.trajectories), dtype=torch.float32)
+def _device(ddp: Distributed) -> torch.device:
+    """This rank's GPU when there is one (LOCAL_RANK under torchrun), else the CPU."""
+    if not torch.cuda.is_available():
+        return torch.device("cpu")
+    index = int(os.environ.get("LOCAL_RANK", "0"))
+    torch.cuda.set_device(index)
+    return torch.device("cuda", index)
+
+
+def build_model(config: TrainConfig, ts: TrajectorySet | None, future_steps: int,
+                device: torch.device | None = None) -> tuple[Any, Trunk]:
+    """(head, trunk) with the trunk seeded from the config, on `device` (default CPU)."""
+    device = device or torch.device("cpu")
+    set_tensor = None if ts is None else torch.tensor(np.array(ts.trajectories), dtype=torch.float32, device=device)
     head = get_learned(config.method)(config, set_tensor, future_steps)
     trunk_cfg = TrunkConfig(backbone=config.backbone, hidden=config.hidden, backbone_weights=config.backbone_weights)
     try:
         trunk = seeded_module(lambda: Trunk(trunk_cfg, head.output_dim), config.seed)
     except ValueError as exc:
         raise BenchError(str(exc)) from None
-    return head, trunk
+    return head, trunk.to(device)
 
 
 def _optimizer(config: TrainConfig, params: Any) -> torch.optim.Optimizer:
@@ -190,16 +201,21 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
 
     Returns a summary (epochs run, final loss, samples/s, weights origin).
     """
-    torch.use_deterministic_algorithms(True)
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # cuBLAS needs it for deterministic kernels
     ddp = init_distributed()
+    device = _device(ddp)
+    torch.use_deterministic_algorithms(True, warn_only=device.type != "cpu")
     run_dir = Path(run_dir)
     checkpoint = run_dir / "checkpoint.pt"
     if not resume and checkpoint.is_file():
         raise BenchError("run directory already has a checkpoint; pass --resume to continue it or use a new --out",
                          path=run_dir)
     ctx = prepare_run(config, run_dir, dataroot, ddp)
-    head, trunk = build_model(config, ctx["set"], ctx["train"].protocol.future_steps)
-    model: torch.nn.Module = DistributedDataParallel(trunk) if ddp.world > 1 else trunk
+    head, trunk = build_model(config, ctx["set"], ctx["train"].protocol.future_steps, device)
+    if device.type == "cuda":
+        model: torch.nn.Module = DistributedDataParallel(trunk, device_ids=[device.index]) if ddp.world > 1 else trunk
+    else:
+        model = DistributedDataParallel(trunk) if ddp.world > 1 else trunk
     optimizer = _optimizer(config, model.parameters())
     start_epoch, history = 0, []
     if resume and checkpoint.is_file():
@@ -239,7 +255,8 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
 
         bar = tqdm(loader, desc=f"{phase} epoch {phase_epoch + 1}", unit="batch", file=sys.stderr, leave=False,
                    disable=not (progress and ddp.main and sys.stderr.isatty()))
-        for b, batch in enumerate(bar):
+        for b, cpu_batch in enumerate(bar):
+            batch = {k: v.to(device, non_blocking=True) for k, v in cpu_batch.items()}
             if kill_at == f"{epoch}:{b}":
                 os.kill(os.getpid(), 9)
             if phase == "pretrain":

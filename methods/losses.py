@@ -79,22 +79,23 @@ def closest_index(trajectories: torch.Tensor, ground_truth: torch.Tensor) -> tor
         bound_sq *= -2.0
         bound_sq += a_sq[:, None]
         bound_sq += set_sq[None]
-        first = torch.from_numpy(bound_sq.argmin(1))
+        device = trajectories.device
+        first = torch.from_numpy(bound_sq.argmin(1)).to(device)
         d0 = trajectories[first] - ground_truth
-        upper = torch.sqrt((d0 * d0).sum(-1)).mean(-1).numpy() + BOUND_SLACK_M  # exact m of that member
+        upper = torch.sqrt((d0 * d0).sum(-1)).mean(-1).cpu().numpy() + BOUND_SLACK_M  # exact m of that member
         margin = FLOAT32_PRODUCT_ERROR * (a_sq + set_sq.max())  # covers rounding in bound_sq
         flat = np.flatnonzero(bound_sq <= ((t * upper) ** 2 + margin)[:, None])  # row-major: by sample, then member
         if flat.size > MAX_PAIRS_PER_SAMPLE * b:
             return set_distances(trajectories, ground_truth)[0].argmin(dim=1)
         rows_np, members_np = np.divmod(flat, k)
-        rows, members = torch.from_numpy(rows_np), torch.from_numpy(members_np)
+        rows, members = torch.from_numpy(rows_np).to(device), torch.from_numpy(members_np).to(device)
         diff = trajectories[members] - ground_truth[rows]
-        exact = torch.sqrt((diff * diff).sum(-1)).mean(-1).numpy()
+        exact = torch.sqrt((diff * diff).sum(-1)).mean(-1).cpu().numpy()
         row_start = np.searchsorted(rows_np, np.arange(b))  # every sample has a pair: its own `first`
         best = np.minimum.reduceat(exact, row_start)
         hits = np.flatnonzero(exact == best[rows_np])
         _, first_hit = np.unique(rows_np[hits], return_index=True)  # the lowest member index on ties
-        return torch.from_numpy(members_np[hits[first_hit]])
+        return torch.from_numpy(members_np[hits[first_hit]]).to(device)
 
 
 def covernet_ce(logits: torch.Tensor, trajectory_set: torch.Tensor, ground_truth: torch.Tensor) -> torch.Tensor:
@@ -171,8 +172,8 @@ def mtp_best_mode(trajectories: torch.Tensor, ground_truth: torch.Tensor, angle_
     ok = angle <= angle_threshold_deg
     mean_l2 = (trajectories - ground_truth[:, None]).norm(dim=-1).mean(-1)
     best = torch.where(ok, mean_l2, torch.full_like(mean_l2, math.inf)).argmin(1)
-    random_mode = torch.randint(0, trajectories.shape[1], (trajectories.shape[0],), generator=generator,
-                                device=trajectories.device)
+    # drawn on the CPU from the (CPU) generator, then moved: the same draws on any device
+    random_mode = torch.randint(0, trajectories.shape[1], (trajectories.shape[0],), generator=generator).to(trajectories.device)
     return torch.where(ok.any(1), best, random_mode)
 
 
