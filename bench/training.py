@@ -380,4 +380,7 @@ def evaluate_run(run_dir: Path, *, split: str = "val", flavour: str = "paper") -
                    dataset=meta["dataset"], set_size=None if head.trajectory_set is None else int(head.trajectory_set.shape[0]))
     if ddp.main:
         write_text_atomic(Path(run_dir) / f"metrics_{split}.json", json.dumps(metrics, indent=1) + "\n")
+        from bench.plots import plot_run
+
+        plot_run(Path(run_dir), metrics)
     return metrics

@@ -44,6 +44,7 @@ def test_same_seed_same_metrics_and_resume_after_kill(embedded_root, tmp_path):
     assert same_weights(final_weights(a), final_weights(b))
     metrics = [json.loads(cli(["eval", "--run", str(r), "--json"]).stdout) for r in (a, b)]
     assert metrics[0] == metrics[1] and 0 <= metrics[0]["DAC_1"] <= 1
+    assert (a / "plots" / "loss.png").is_file() and (a / "plots" / "dac_by_rank_val.png").is_file()
     # SIGKILL in the middle of the second epoch, then resume
     died = cli(["train", "--config", str(cfg), "--out", str(killed)], env={"TRAJSET_BENCH_KILL_AT": "1:3"}, check=False)
     assert died.returncode == -9 and (killed / "checkpoint.pt").is_file() and not (killed / "final.pt").exists()

@@ -1,0 +1,57 @@
+"""Figures of a run, for people who would rather look than read: the training loss per
+epoch and DAC by mode rank (the paper's off-road figure), written next to the metrics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from bench.atomic import atomic_path
+
+
+def plot_run(run_dir: Path, metrics: dict[str, Any]) -> list[Path]:
+    """Write `plots/loss.png` (from log.jsonl) and `plots/dac_by_rank_<split>.png` (when DAC
+    was measured); returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(run_dir) / "plots"
+    written: list[Path] = []
+    log_path = Path(run_dir) / "log.jsonl"
+    if log_path.is_file():
+        log = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        for key in sorted({k for r in log for k in r} & {"loss", "ce", "offroad", "smooth_l1"}):
+            ax.plot([r["epoch"] + 1 for r in log if key in r], [r[key] for r in log if key in r], marker="o", label=key)
+        from matplotlib.ticker import MaxNLocator
+
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("training loss (epoch mean)")
+        ax.set_title(f"{metrics['config']} ({metrics['method']}, {metrics['dataset']})", fontsize=9)
+        ax.legend(fontsize=8)
+        written.append(_save(fig, out_dir / "loss.png"))
+    if "DAC_by_rank" in metrics:
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        ranks = list(range(1, len(metrics["DAC_by_rank"]) + 1))
+        ax.bar(ranks, metrics["DAC_by_rank"], color="tab:blue")
+        ax.set_xlabel("mode rank (1 = most likely)")
+        ax.set_ylabel("DAC")
+        ax.set_ylim(0, 1.05)
+        ax.set_xticks(ranks)
+        ax.set_title(f"DAC by mode rank, {metrics['dataset']} {metrics['split']} ({metrics['samples']} samples)", fontsize=9)
+        written.append(_save(fig, out_dir / f"dac_by_rank_{metrics['split']}.png"))
+    return written
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path
