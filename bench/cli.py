@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -32,15 +33,30 @@ def _add_dataset_options(p: argparse.ArgumentParser, required: bool = True) -> N
                    help="ScenarioNet only: the challenge's prediction_scenes.json, to predict only its instances")
 
 
-def _print_metrics(title: str, result: dict[str, object]) -> None:
+def _print_metrics(title: str, result: dict[str, Any], keys: Sequence[str],
+                   no_dac: str = "not computed (no map; --dac on requires one)") -> None:
+    """The provenance `keys`, then minADE / minFDE / MissRate per k and the DAC line."""
     print(title)
-    for key in ("dataset", "split", "protocol", "method", "flavour", "samples", "wall_s"):
+    for key in keys:
         print(f"  {key:<14} {result[key]}")
     for k in (1, 5, 10):
         print(f"  k={k:<3} minADE {result[f'minADE_{k}']:.4f}  minFDE {result[f'minFDE_{k}']:.4f}  "
               f"MissRate_2m {result[f'MissRate_{k}_2']:.4f}")
     dac = [f"DAC_{k} {result[f'DAC_{k}']:.4f}" for k in (1, 5, 6, 10) if f"DAC_{k}" in result]
-    print("  " + "  ".join(dac) if dac else "  DAC            not computed (no map; --dac on requires one)")
+    print("  " + "  ".join(dac) if dac else f"  DAC            {no_dac}")
+
+
+def _is_main_rank() -> bool:
+    """Whether this process prints: always alone, rank 0 under torchrun."""
+    return int(os.environ.get("RANK", "0")) == 0
+
+
+def _open_adapter(args: argparse.Namespace, split: str | None = None) -> Any:
+    """The adapter the dataset options name (`split` overrides --split)."""
+    from bench.harness import open_dataset
+
+    return open_dataset(args.dataset, args.dataroot, split if split is not None else args.split,
+                        version=args.version, prediction_scenes=args.prediction_scenes)
 
 
 def cmd_data_generate(args: argparse.Namespace) -> int:
@@ -52,10 +68,8 @@ def cmd_data_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_data_summary(args: argparse.Namespace) -> int:
-    from bench.harness import open_dataset
 
-    adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
-                           prediction_scenes=args.prediction_scenes)
+    adapter = _open_adapter(args)
     _print_mapping(adapter.summary().as_dict(), args.json)
     return 0
 
@@ -77,7 +91,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                          backbone_weights=args.backbone_weights, train_fraction=args.train_fraction)
     out = args.out or Path("runs") / f"{config.name}-{config.dataset}-seed{config.seed}"
     summary = train_run(config, out, dataroot=args.dataroot, resume=args.resume, progress=not args.json)
-    if summary["world"] > 1 and int(__import__("os").environ.get("RANK", "0")) != 0:
+    if not _is_main_rank():
         return 0
     print(json.dumps(summary) if args.json else
           f"trained {config.name} ({config.method}) into {out}: {summary['epochs']} epochs, final loss "
@@ -89,26 +103,21 @@ def cmd_eval_run(args: argparse.Namespace) -> int:
     from bench.training import evaluate_run
 
     metrics = evaluate_run(args.run, split=args.run_split, flavour=args.flavour)
-    if int(__import__("os").environ.get("RANK", "0")) != 0:
+    if not _is_main_rank():
         return 0
     if args.json:
         print(json.dumps(metrics))
         return 0
-    print(f"trajset-bench eval --run {args.run}")
-    for key in ("dataset", "split", "method", "config", "set_size", "flavour", "samples"):
-        print(f"  {key:<14} {metrics[key]}")
-    for k in (1, 5, 10):
-        print(f"  k={k:<3} minADE {metrics[f'minADE_{k}']:.4f}  minFDE {metrics[f'minFDE_{k}']:.4f}  "
-              f"MissRate_2m {metrics[f'MissRate_{k}_2']:.4f}")
-    if "DAC_1" in metrics:
-        print("  " + "  ".join(f"DAC_{k} {metrics[f'DAC_{k}']:.4f}" for k in (1, 5, 6, 10)))
+    _print_metrics(f"trajset-bench eval --run {args.run}", metrics,
+                   ("dataset", "split", "method", "config", "set_size", "flavour", "samples"),
+                   no_dac="not computed (the split has no map)")
     if "residual_l1" in metrics:
         print(f"  residual l1 {metrics['residual_l1']:.4f}  linf {metrics['residual_linf']:.4f}")
     return 0
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from bench.harness import evaluate_method, evaluate_submission, open_dataset
+    from bench.harness import evaluate_method, evaluate_submission
 
     if args.run is not None:
         if args.method is not None or args.submission is not None:
@@ -120,8 +129,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         raise BenchError("--dataset is required")
     if args.submission is not None and args.dataset != "nuscenes":
         raise BenchError("--submission scores the nuScenes challenge format; use --dataset nuscenes", dataset=args.dataset)
-    adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
-                           prediction_scenes=args.prediction_scenes)
+    adapter = _open_adapter(args)
     progress = not args.json and sys.stderr.isatty()
     if args.submission is not None:
         result = evaluate_submission(adapter, args.submission, flavour=args.flavour, progress=progress, dac=args.dac)
@@ -133,7 +141,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        _print_metrics("trajset-bench eval", out)
+        _print_metrics("trajset-bench eval", out, ("dataset", "split", "protocol", "method", "flavour", "samples", "wall_s"))
     return 0
 
 
@@ -192,7 +200,6 @@ def nth_sample(adapter: Any, index: int) -> Sample:
 
 def cmd_raster(args: argparse.Namespace) -> int:
     from bench.atomic import write_bytes_atomic
-    from bench.harness import open_dataset
     from bench.raster import Rasterizer, encode_png, get_raster_config
 
     overrides: dict[str, object] = {}
@@ -203,8 +210,7 @@ def cmd_raster(args: argparse.Namespace) -> int:
     if args.no_agents:
         overrides["draw_agents"] = False
     config = get_raster_config(args.preset, **overrides)
-    adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
-                           prediction_scenes=args.prediction_scenes)
+    adapter = _open_adapter(args)
     sample = nth_sample(adapter, args.index)
     image = Rasterizer(config, adapter.load_map).render(sample)
     write_bytes_atomic(args.out, encode_png(image))
@@ -221,15 +227,13 @@ def cmd_sets_build(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from bench.harness import open_dataset
     from bench.trajsets import build_trajectory_set, save_trajectory_set
 
-    options = {"version": args.version, "prediction_scenes": args.prediction_scenes}
-    adapter = open_dataset(args.dataset, args.dataroot, args.split, **options)
+    adapter = _open_adapter(args)
     if args.split is None:  # sets come from training futures: prefer the train split over the default (val)
         train = next((s for s in ("train", "mini_train") if s in adapter.available_splits()), None)
         if train is not None and train != adapter.split:
-            adapter = open_dataset(args.dataset, args.dataroot, train, **options)
+            adapter = _open_adapter(args, split=train)
     start = time.perf_counter()
     with tqdm(desc="futures", unit="sample", file=sys.stderr, disable=not sys.stderr.isatty(), leave=False) as bar:
         def counted() -> Iterator[Sample]:
@@ -265,10 +269,8 @@ def cmd_sets_info(args: argparse.Namespace) -> int:
                             "horizon_s": ts.horizon_s, "source_samples": ts.source_samples, "seed": ts.seed,
                             "coverage": ts.extra.get("coverage")}
     if args.dataset is not None:
-        from bench.harness import open_dataset
 
-        adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
-                               prediction_scenes=args.prediction_scenes)
+        adapter = _open_adapter(args)
         ts.check_protocol(adapter.protocol, source=args.file)
         eps = args.epsilon if args.epsilon is not None else ts.epsilon_m
         if eps is None:
@@ -288,12 +290,10 @@ def cmd_features_build(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from bench.feature_cache import build_feature_cache
-    from bench.harness import open_dataset
     from bench.raster import Rasterizer, get_raster_config
     from bench.trajsets import load_trajectory_set
 
-    adapter = open_dataset(args.dataset, args.dataroot, args.split, version=args.version,
-                           prediction_scenes=args.prediction_scenes)
+    adapter = _open_adapter(args)
     trajectory_set = None if args.set is None else load_trajectory_set(args.set, adapter.protocol)
     rasterizer = Rasterizer(get_raster_config(args.preset), adapter.load_map)
     start = time.perf_counter()

@@ -25,7 +25,7 @@ import numpy as np
 
 from bench.atomic import atomic_dir
 from bench.drivable import DrivableRaster, offroad_labels
-from bench.errors import DataFormatError, MissingDataError
+from bench.errors import DataFormatError, MissingDataError, MissingMapError
 from bench.raster import RasterConfig, Rasterizer
 from bench.schema import MapRef, Sample
 from bench.trajsets import TrajectorySet
@@ -68,8 +68,6 @@ def build_feature_cache(
                 files["poses.f64"].write(np.array([*s.present_xy, s.present_yaw], np.float64).tobytes())
                 if trajectory_set is not None and drivable is not None:
                     if s.map_ref is None:
-                        from bench.errors import MissingMapError
-
                         raise MissingMapError(f"sample {s.key} has no map, so off-road labels cannot be computed",
                                               dataset=s.dataset)
                     r = offroad_labels(trajectory_set.trajectories, s.present_xy, s.present_yaw, drivable(s.map_ref))

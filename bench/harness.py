@@ -16,7 +16,7 @@ from bench.drivable import OffroadRule, offroad_modes
 from bench.errors import MissingDataError, MissingMapError, SubmissionError
 from bench.metrics import DEFAULT_KS, per_sample_dac, per_sample_displacement
 from bench.registry import get_dataset, get_method
-from bench.schema import Sample
+from bench.schema import MapRef, Sample
 from bench.typing import NDArrayAny
 
 EMBEDDED_DATASETS = ("nuscenes", "argoverse1", "argoverse2")
@@ -31,6 +31,26 @@ def offroad_rule(flavour: str) -> OffroadRule:
     return "nuscenes_spline" if flavour == "nuscenes_devkit" else "points"
 
 
+def offroad_matrix(
+    adapter: Any,
+    map_refs: Sequence[MapRef | None],
+    keys: Sequence[str],
+    trajectories: NDArrayAny,
+    *,
+    flavour: str,
+) -> NDArrayAny:
+    """(B, K) whether each of the (B, K, T, 2) global-frame trajectories leaves the drivable
+    area of its sample's map (`keys` name the samples in the error for a missing map)."""
+    offroad = np.zeros(trajectories.shape[:2], dtype=bool)
+    rule = offroad_rule(flavour)
+    for b, (ref, key) in enumerate(zip(map_refs, keys, strict=True)):
+        if ref is None:
+            raise MissingMapError(f"sample {key} has no map, so DAC cannot be computed", dataset=adapter.name,
+                                  path=adapter.dataroot)
+        offroad[b] = offroad_modes(trajectories[b], adapter.drivable_raster(ref), rule)
+    return offroad
+
+
 def batch_dac(
     adapter: Any,
     batch: Sequence[Sample],
@@ -41,13 +61,7 @@ def batch_dac(
     mode_valid: NDArrayAny | None = None,
 ) -> dict[str, NDArrayAny]:
     """(B,) `DAC_k` per sample for k in `DAC_KS`; every sample needs a map."""
-    offroad = np.zeros(probabilities.shape, dtype=bool)
-    rule = offroad_rule(flavour)
-    for b, s in enumerate(batch):
-        if s.map_ref is None:
-            raise MissingMapError(f"sample {s.key} has no map, so DAC cannot be computed", dataset=adapter.name,
-                                  path=adapter.dataroot)
-        offroad[b] = offroad_modes(trajectories[b], adapter.drivable_raster(s.map_ref), rule)
+    offroad = offroad_matrix(adapter, [s.map_ref for s in batch], [s.key for s in batch], trajectories, flavour=flavour)
     return {f"DAC_{k}": per_sample_dac(offroad, probabilities, k, mode_valid) for k in DAC_KS}
 
 

@@ -25,13 +25,14 @@ import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler, Subset
+from tqdm import tqdm
 
 from bench.atomic import atomic_path, write_text_atomic
 from bench.errors import BenchError, DataFormatError, MissingDataError
 from bench.feature_cache import FeatureCache, build_feature_cache
 from bench.geometry import agent_to_global
-from bench.harness import DAC_KS, offroad_rule, open_dataset
-from bench.metrics import DEFAULT_KS, per_sample_dac, per_sample_displacement, rank_modes
+from bench.harness import DAC_KS, offroad_matrix, open_dataset
+from bench.metrics import DEFAULT_KS, dac_by_rank, per_sample_dac, per_sample_displacement
 from bench.raster import Rasterizer, get_raster_config
 from bench.registry import get_learned
 from bench.train_config import TrainConfig
@@ -42,7 +43,8 @@ from bench.trajsets import (
     save_trajectory_set,
 )
 from bench.typing import NDArrayAny
-from methods.data import CachedFeatures
+from methods.data import CachedFeatures, make_loader
+from methods.losses import offroad_bce
 from methods.trunk import Trunk, TrunkConfig, seeded_module
 
 CHECKPOINT_FORMAT: Final = 1
@@ -107,6 +109,7 @@ def prepare_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None,
     train, val = _splits(config, dataroot)
     head_cls = get_learned(config.method)
     set_path = run_dir / "set.npz"
+    ts_opt: TrajectorySet | None = None
     if ddp.main:
         write_text_atomic(config_path, config.to_json() + "\n")
         meta = {"dataset": config.dataset, "dataroot": str(train.dataroot), "train_split": train.split,
@@ -121,7 +124,7 @@ def prepare_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None,
                                           size=config.set_size, method="kmeans" if config.set_method == "kmeans" else "greedy",
                                           max_samples=config.set_max_samples, seed=config.seed)
             save_trajectory_set(ts, set_path)
-        ts_opt: TrajectorySet | None = load_trajectory_set(set_path, train.protocol) if head_cls.needs_set else None
+        ts_opt = load_trajectory_set(set_path, train.protocol) if head_cls.needs_set else None
         for split, adapter in (("train", train), ("val", val)):
             for variant, draw_agents in (("", True), ("_maponly", False)):
                 if variant and (split == "val" or config.map_only_epochs == 0):
@@ -139,8 +142,9 @@ def prepare_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None,
                                     provenance={"dataset": adapter.name, "split": adapter.split,
                                                 "protocol": adapter.protocol.name})
     ddp.barrier()
-    final_set = load_trajectory_set(set_path, train.protocol) if head_cls.needs_set else None
-    return {"train": train, "val": val, "set": final_set, "head_cls": head_cls}
+    if head_cls.needs_set and ts_opt is None:  # ranks other than 0 read what rank 0 wrote
+        ts_opt = load_trajectory_set(set_path, train.protocol)
+    return {"train": train, "val": val, "set": ts_opt, "head_cls": head_cls}
 
 
 def _device(ddp: Distributed) -> torch.device:
@@ -212,10 +216,8 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
                          path=run_dir)
     ctx = prepare_run(config, run_dir, dataroot, ddp)
     head, trunk = build_model(config, ctx["set"], ctx["train"].protocol.future_steps, device)
-    if device.type == "cuda":
-        model: torch.nn.Module = DistributedDataParallel(trunk, device_ids=[device.index]) if ddp.world > 1 else trunk
-    else:
-        model = DistributedDataParallel(trunk) if ddp.world > 1 else trunk
+    device_ids = [device.index] if device.type == "cuda" else None
+    model: torch.nn.Module = DistributedDataParallel(trunk, device_ids=device_ids) if ddp.world > 1 else trunk
     optimizer = _optimizer(config, model.parameters())
     start_epoch, history = 0, []
     if resume and checkpoint.is_file():
@@ -231,7 +233,7 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
     datasets = {"train": CachedFeatures(run_dir / "features" / "train")}
     if config.map_only_epochs:
         datasets["pretrain"] = CachedFeatures(run_dir / "features" / "train_maponly")
-    if "onroad" not in datasets["train"][0] and (config.offroad_lambda > 0 or config.map_only_epochs):
+    if datasets["train"].cache.onroad is None and (config.offroad_lambda > 0 or config.map_only_epochs):
         raise MissingDataError("the off-road loss needs maps, and this dataset has none", dataset=config.dataset)
     kill_at = os.environ.get(KILL_ENV)
     for epoch in range(start_epoch, len(phases)):
@@ -246,13 +248,12 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
         sampler: DistributedSampler[Any] = DistributedSampler(data, num_replicas=ddp.world, rank=ddp.rank, shuffle=True,
                                                               seed=config.seed, drop_last=True)
         sampler.set_epoch(epoch)
-        loader = DataLoader(data, batch_size=per_rank, sampler=sampler, num_workers=config.workers, drop_last=True)
+        loader = make_loader(data, batch_size=per_rank, shuffle=False, seed=config.seed, workers=config.workers,
+                             sampler=sampler, epoch=epoch, drop_last=True)
         generator = torch.Generator().manual_seed(config.seed * 7919 + epoch * 31 + ddp.rank)
         model.train()
         sums: dict[str, float] = {}
         seen, started = 0, time.perf_counter()
-        from tqdm import tqdm
-
         bar = tqdm(loader, desc=f"{phase} epoch {phase_epoch + 1}", unit="batch", file=sys.stderr, leave=False,
                    disable=not (progress and ddp.main and sys.stderr.isatty()))
         for b, cpu_batch in enumerate(bar):
@@ -261,8 +262,6 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
                 os.kill(os.getpid(), 9)
             if phase == "pretrain":
                 outputs = model(batch["image"], torch.zeros_like(batch["state"]))
-                from methods.losses import offroad_bce
-
                 logits = outputs[:, : batch["onroad"].shape[1]]
                 loss = offroad_bce(logits, batch["onroad"], config.offroad_reduction)
                 parts = {"offroad": float(loss.detach())}
@@ -362,17 +361,11 @@ def evaluate_run(run_dir: Path, *, split: str = "val", flavour: str = "paper") -
     if all(r is not None for r in cache.map_refs):
         adapter = open_dataset(meta["dataset"], meta["dataroot"], meta[f"{split}_split"])
         poses = np.asarray(cache.poses)
-        offroad = np.zeros(part["probabilities"].shape, dtype=bool)
-        from bench.drivable import offroad_modes
-
-        for i, ref in enumerate(cache.map_refs):
-            assert ref is not None
-            world = agent_to_global(part["trajectories"][i], poses[i, :2], float(poses[i, 2]))
-            offroad[i] = offroad_modes(world, adapter.drivable_raster(ref), offroad_rule(flavour))
+        world = np.stack([agent_to_global(t, pose[:2], float(pose[2])) for t, pose in zip(part["trajectories"], poses, strict=True)])
+        offroad = offroad_matrix(adapter, cache.map_refs, cache.keys, world, flavour=flavour)
         for k in DAC_KS:
             metrics[f"DAC_{k}"] = float(per_sample_dac(offroad, part["probabilities"], k).mean())
-        ranks = rank_modes(part["probabilities"])
-        metrics["DAC_by_rank"] = [float(1 - offroad[ranks == r].mean()) for r in range(part["probabilities"].shape[1])]
+        metrics["DAC_by_rank"] = dac_by_rank(offroad, part["probabilities"], part["probabilities"].shape[1]).tolist()
     for key in ("residual_l1", "residual_linf"):
         if key in part:
             metrics[key] = float(part[key].mean())

@@ -67,7 +67,7 @@ class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
 
 
 def make_loader(
-    dataset: CachedFeatures,
+    dataset: Dataset[dict[str, torch.Tensor]],
     *,
     batch_size: int,
     shuffle: bool,
@@ -75,9 +75,10 @@ def make_loader(
     workers: int = 0,
     sampler: Sampler[int] | None = None,
     epoch: int = 0,
+    drop_last: bool = False,
 ) -> DataLoader[dict[str, torch.Tensor]]:
     """A DataLoader whose order depends only on (seed, epoch) (and the sampler's rank).
     Items are deterministic functions of the cache, so workers need no seeding."""
     generator = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
     return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle and sampler is None, sampler=sampler,
-                      num_workers=workers, generator=generator, persistent_workers=False)
+                      num_workers=workers, generator=generator, persistent_workers=False, drop_last=drop_last)
