@@ -54,3 +54,12 @@ class SubmissionError(BenchError):
 
 class SetMismatchError(BenchError):
     """A trajectory-set file built for another protocol, or of an unknown version."""
+
+
+class OutputError(BenchError):
+    """An output location that cannot or must not be written: it would replace a folder the
+    suite did not create, it overlaps a dataroot, or the file system refuses it."""
+
+
+class NonFiniteError(DataFormatError):
+    """A NaN, an infinity or an absurd magnitude where a coordinate or score input belongs."""

@@ -51,7 +51,7 @@ def build_feature_cache(
     """
     if trajectory_set is not None and drivable is None:
         raise ValueError("off-road labels need the adapter's drivable rasters")
-    with atomic_dir(Path(out_dir)) as tmp:
+    with atomic_dir(Path(out_dir), "feature_cache") as tmp:
         files: dict[str, BinaryIO] = {name: (tmp / name).open("wb") for name in
                                       ("rasters.u8", "states.f32", "futures.f32", "future_valid.u8", "onroad.u8", "poses.f64")}
         keys: list[str] = []

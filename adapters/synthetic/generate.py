@@ -24,7 +24,7 @@ def generate(out: Path, seed: int = 0) -> dict[str, object]:
     Everything is written into a temporary sibling folder first and renamed into place,
     so an interrupted run leaves no half-written dataset.
     """
-    with atomic_dir(Path(out)) as tmp:
+    with atomic_dir(Path(out), "embedded_dataset") as tmp:
         town = build_town()
         manifest: dict[str, object] = {
             "generator_version": GENERATOR_VERSION,

@@ -1,0 +1,137 @@
+"""Where the suite may write, checked before any work starts.
+
+The rules, one place for every command:
+
+- A folder the suite creates (a feature cache, a run, the embedded dataset, a table folder)
+  carries a marker file, `.trajset-bench.json`, naming its kind and format version. The suite
+  replaces or writes into an existing folder only when it carries the marker of the same
+  kind, or is empty. Anything else is refused with one line and nothing is touched.
+- No output may equal, lie inside or contain a dataroot: a user's dataset is never written to.
+- Output locations are checked before the work (the parent is a folder, the path is not of
+  the wrong type), so a long computation never ends in a failed write.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Final, Literal
+
+from bench.errors import OutputError
+
+MARKER_NAME: Final = ".trajset-bench.json"
+MARKER_FORMAT: Final = 1
+FolderKind = Literal["embedded_dataset", "feature_cache", "run", "tables"]
+
+
+def write_marker(folder: Path, kind: FolderKind) -> None:
+    """Mark `folder` as created by the suite, as a folder of `kind`."""
+    (Path(folder) / MARKER_NAME).write_text(json.dumps({"kind": kind, "format": MARKER_FORMAT}) + "\n")
+
+
+def read_marker(folder: Path) -> str | None:
+    """The kind recorded by the suite's marker in `folder`, or None when it has none (or an
+    unreadable one, which is treated as no marker)."""
+    path = Path(folder) / MARKER_NAME
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    kind = data.get("kind") if isinstance(data, dict) else None
+    return kind if isinstance(kind, str) else None
+
+
+def _resolved(path: Path | str) -> Path:
+    return Path(path).expanduser().resolve(strict=False)
+
+
+def overlapping_dataroot(out: Path | str, dataroots: Iterable[Path | str | None]) -> Path | None:
+    """The first dataroot that `out` equals, lies inside or contains, or None."""
+    target = _resolved(out)
+    for root in dataroots:
+        if root is None:
+            continue
+        r = _resolved(root)
+        if target == r or r in target.parents or target in r.parents:
+            return Path(root)
+    return None
+
+
+def _check_not_dataroot(out: Path, dataroots: Iterable[Path | str | None], flag: str) -> None:
+    root = overlapping_dataroot(out, dataroots)
+    if root is not None:
+        raise OutputError(f"{flag} overlaps the dataroot {root} (it equals, lies inside or contains it); "
+                          "the suite never writes into a dataset; choose another location", path=out)
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = _resolved(path)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _check_parent(path: Path) -> None:
+    """The nearest existing ancestor of `path` must be a writable folder."""
+    anchor = _nearest_existing(path.parent)
+    if not anchor.is_dir():
+        raise OutputError(f"cannot write here: {anchor} is a file, not a folder", path=path)
+    if not os.access(anchor, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write here: the folder {anchor} is not writable", path=path)
+
+
+def check_output_file(path: Path, *, dataroots: Iterable[Path | str | None] = (), flag: str = "--out") -> None:
+    """Refuse an output file that is a folder, whose parent is a file or not writable, or
+    that lies inside a dataroot; an existing file the user named is replaced."""
+    path = Path(path)
+    _check_not_dataroot(path, dataroots, flag)
+    if path.is_dir():
+        raise OutputError(f"{flag} is a folder; give a file name", path=path)
+    if path.exists() and not path.is_file():
+        raise OutputError(f"{flag} exists and is not a regular file", path=path)
+    _check_parent(path)
+
+
+def check_output_dir(path: Path, kind: FolderKind, *, dataroots: Iterable[Path | str | None] = (),
+                     flag: str = "--out") -> None:
+    """Refuse an output folder that overlaps a dataroot, is a file, or exists with content the
+    suite did not write as a folder of `kind` (see the module docstring)."""
+    path = Path(path)
+    _check_not_dataroot(path, dataroots, flag)
+    check_replaceable_dir(path, kind, flag=flag)
+    _check_parent(path)
+
+
+def check_replaceable_dir(path: Path, kind: FolderKind, *, flag: str = "--out") -> None:
+    """Refuse unless `path` is absent, an empty folder, or a folder marked as `kind`."""
+    path = Path(path)
+    if not path.exists():
+        return
+    if not path.is_dir():
+        raise OutputError(f"{flag} exists and is not a folder", path=path)
+    found = read_marker(path)
+    if found == kind:
+        return
+    try:
+        empty = not any(path.iterdir())
+    except OSError as exc:
+        raise OutputError(f"cannot read the folder ({exc.strerror})", path=path) from None
+    if empty:
+        return
+    what = f"a trajset-bench {found.replace('_', ' ')} folder" if found else "a folder trajset-bench did not create"
+    raise OutputError(f"{flag} is {what}, not a {kind.replace('_', ' ')} folder; the suite replaces only its own "
+                      "folders, so choose a new or empty location", path=path)
+
+
+def claim_dir(path: Path, kind: FolderKind) -> bool:
+    """Make `path` a marked folder of `kind` to write into in place (a run); returns whether
+    this call created it, so a caller that fails before writing can remove it again."""
+    path = Path(path)
+    check_replaceable_dir(path, kind)
+    created = not path.exists()
+    path.mkdir(parents=True, exist_ok=True)
+    if read_marker(path) != kind:
+        write_marker(path, kind)
+    return created
