@@ -7,20 +7,71 @@ naming the dataset, the file and the problem, with exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
+import math
 import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, NoReturn, cast
 
 from bench.errors import BenchError
 from bench.metrics import FLAVOURS
+from bench.outputs import check_output_dir, check_output_file
 from bench.raster import RASTER_PRESETS
 from bench.registry import list_datasets, list_methods
 from bench.schema import Sample
+from bench.validate import dumps_strict
 
 EXIT_USER_ERROR = 2
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, with usage errors on one line (`trajset-bench: error: ...`) and exit 2, as
+    every other error a user can cause."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"trajset-bench: error: {self.prog}: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR)
+
+
+def _int_at_least(low: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= `low`."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+def _float_in(low: float, high: float = math.inf, *, low_open: bool = True, high_open: bool = False,
+              unit: str = "") -> Callable[[str], float]:
+    """An argparse type: a finite float in the interval between `low` and `high`."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+        below = value <= low if low_open else value < low
+        above = value >= high if high_open else value > high
+        if below or above:
+            lo, hi = "(" if low_open else "[", ")" if high_open or math.isinf(high) else "]"
+            raise argparse.ArgumentTypeError(f"must be in {lo}{low:g}, {high:g}{hi}{unit}, got {value:g}")
+        return value
+    parse.__name__ = "number"
+    return parse
+
+
+SEED = _int_at_least(0)
+POSITIVE_INT = _int_at_least(1)
+METRES = _float_in(0.0, 1e6, unit=" m")
+FRACTION = _float_in(0.0, 1.0)
 
 
 def _add_dataset_options(p: argparse.ArgumentParser, required: bool = True) -> None:
@@ -51,6 +102,16 @@ def _is_main_rank() -> bool:
     return int(os.environ.get("RANK", "0")) == 0
 
 
+def _dataroots(args: argparse.Namespace) -> list[Path | None]:
+    """The folders and files a command reads and must never write: its dataroot (the embedded
+    one when none is given) and any input file it names."""
+    from adapters.synthetic.generate import default_dataroot
+
+    roots: list[Path | None] = [args.dataroot if getattr(args, "dataroot", None) is not None else default_dataroot()]
+    roots += [getattr(args, name, None) for name in ("prediction_scenes", "submission", "set", "file")]
+    return roots
+
+
 def _open_adapter(args: argparse.Namespace, split: str | None = None) -> Any:
     """The adapter the dataset options name (`split` overrides --split)."""
     from bench.harness import open_dataset
@@ -62,8 +123,9 @@ def _open_adapter(args: argparse.Namespace, split: str | None = None) -> Any:
 def cmd_data_generate(args: argparse.Namespace) -> int:
     from adapters.synthetic.generate import generate
 
+    check_output_dir(args.out, "embedded_dataset")
     manifest = generate(args.out, seed=args.seed)
-    print(json.dumps(manifest, indent=2) if args.json else f"wrote the embedded dataset to {args.out}: {manifest}")
+    print(dumps_strict(manifest, indent=2) if args.json else f"wrote the embedded dataset to {args.out}: {manifest}")
     return 0
 
 
@@ -77,7 +139,7 @@ def cmd_data_summary(args: argparse.Namespace) -> int:
 def _print_mapping(mapping: dict[str, Any], as_json: bool, width: int = 14) -> None:
     """One JSON object, or one `key value` line per entry."""
     if as_json:
-        print(json.dumps(mapping))
+        print(dumps_strict(mapping))
         return
     for key, value in mapping.items():
         print(f"{key:<{width}} {value}")
@@ -93,7 +155,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     summary = train_run(config, out, dataroot=args.dataroot, resume=args.resume, progress=not args.json)
     if not _is_main_rank():
         return 0
-    print(json.dumps(summary) if args.json else
+    print(dumps_strict(summary) if args.json else
           f"trained {config.name} ({config.method}) into {out}: {summary['epochs']} epochs, final loss "
           f"{summary['final_loss']:.4f}, {summary['samples_per_s']:.0f} samples/s, backbone {summary['weights_origin']}")
     return 0
@@ -106,7 +168,7 @@ def cmd_eval_run(args: argparse.Namespace) -> int:
     if not _is_main_rank():
         return 0
     if args.json:
-        print(json.dumps(metrics))
+        print(dumps_strict(metrics))
         return 0
     _print_metrics(f"trajset-bench eval --run {args.run}", metrics,
                    ("dataset", "split", "method", "config", "set_size", "flavour", "samples"),
@@ -139,42 +201,56 @@ def cmd_eval(args: argparse.Namespace) -> int:
                                  method_options=options, dac=args.dac)
     out = result.as_dict()
     if args.json:
-        print(json.dumps(out))
+        print(dumps_strict(out))
     else:
         _print_metrics("trajset-bench eval", out, ("dataset", "split", "protocol", "method", "flavour", "samples", "wall_s"))
     return 0
 
 
+def _pairs(items: Sequence[str] | None, flag: str, value: str, known: Sequence[str]) -> dict[str, str]:
+    """`--flag DATASET=VALUE` options as a mapping; a DATASET outside `known` is an error."""
+    out: dict[str, str] = {}
+    for item in items or []:
+        name, sep, rest = item.partition("=")
+        if not sep or not rest:
+            raise BenchError(f"{flag} takes DATASET={value}, got {item!r}")
+        if name not in known:
+            raise BenchError(f"{flag} {item!r}: unknown dataset {name!r}; this table's datasets: {', '.join(known)}")
+        if name in out:
+            raise BenchError(f"{flag} names {name} twice")
+        out[name] = rest
+    return out
+
+
 def cmd_table(args: argparse.Namespace) -> int:
+    from adapters.synthetic.generate import default_dataroot
     from bench.tables import (
         DEFAULT_DATASETS,
         RESULTS_DIR,
         build_table,
+        check_table_output,
         compare_to_paper,
         format_rows,
         get_table,
         read_csv,
-        write_atomic,
+        write_table,
     )
 
     spec = get_table(args.name)
-    roots: dict[str, str | None] = {}
-    for item in args.dataroot or []:
-        name, sep, path = item.partition("=")
-        if not sep:
-            raise BenchError(f"--dataroot takes DATASET=PATH, got {item!r}")
-        roots[name] = path
-    splits = {}
-    for item in args.split or []:
-        name, sep, split = item.partition("=")
-        if not sep:
-            raise BenchError(f"--split takes DATASET=SPLIT, got {item!r}")
-        splits[name] = split
-    datasets = args.datasets or list(DEFAULT_DATASETS)
+    known = [d.dataset for d in spec.datasets]
+    roots: dict[str, str | None] = dict(_pairs(args.dataroot, "--dataroot", "PATH", known))
+    splits = _pairs(args.split, "--split", "SPLIT", known)
+    datasets = args.datasets or [*DEFAULT_DATASETS, *(d for d in roots if d not in DEFAULT_DATASETS)]
+    for flag, given in (("--dataroot", roots), ("--split", splits)):
+        unused = sorted(set(given) - set(datasets))
+        if unused:
+            raise BenchError(f"{flag} names {', '.join(unused)}, which --datasets leaves out; add it to --datasets")
+    out = args.out / f"{spec.name}.csv"
+    inputs = [roots.get(d) if roots.get(d) is not None else default_dataroot() for d in datasets]
+    check_table_output(out, dataroots=inputs)
     rows = build_table(spec, datasets, roots, splits, seed=args.seed, progress=sys.stderr.isatty())
     text = format_rows(spec, rows)
-    out = args.out / f"{spec.name}.csv"
-    write_atomic(out, text)
+    write_table(out, text)
     sys.stdout.write(text)
     print(f"wrote {out}", file=sys.stderr)
     if roots:
@@ -210,6 +286,7 @@ def cmd_raster(args: argparse.Namespace) -> int:
     if args.no_agents:
         overrides["draw_agents"] = False
     config = get_raster_config(args.preset, **overrides)
+    check_output_file(args.out, dataroots=_dataroots(args))
     adapter = _open_adapter(args)
     sample = nth_sample(adapter, args.index)
     image = Rasterizer(config, adapter.load_map).render(sample)
@@ -229,6 +306,9 @@ def cmd_sets_build(args: argparse.Namespace) -> int:
 
     from bench.trajsets import build_trajectory_set, save_trajectory_set
 
+    if args.method == "greedy" and args.epsilon is None and args.size is None:
+        raise BenchError("the greedy cover needs --epsilon (metres) or --size")
+    check_output_file(args.out, dataroots=_dataroots(args))
     adapter = _open_adapter(args)
     if args.split is None:  # sets come from training futures: prefer the train split over the default (val)
         train = next((s for s in ("train", "mini_train") if s in adapter.available_splits()), None)
@@ -293,6 +373,7 @@ def cmd_features_build(args: argparse.Namespace) -> int:
     from bench.raster import Rasterizer, get_raster_config
     from bench.trajsets import load_trajectory_set
 
+    check_output_dir(args.out, "feature_cache", dataroots=_dataroots(args))
     adapter = _open_adapter(args)
     trajectory_set = None if args.set is None else load_trajectory_set(args.set, adapter.protocol)
     rasterizer = Rasterizer(get_raster_config(args.preset), adapter.load_map)
@@ -312,15 +393,16 @@ def cmd_features_build(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for the `--help` tests)."""
-    parser = argparse.ArgumentParser(prog="trajset-bench", description=__doc__.splitlines()[0] + " Re-run the tables of "
+    parser = OneLineParser(prog="trajset-bench", description=__doc__.splitlines()[0] + " Re-run the tables of "
                                      "'Motion Prediction using Trajectory Sets and Self-Driving Domain Knowledge'.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     data = sub.add_parser("data", help="generate or inspect datasets")
     data_sub = data.add_subparsers(dest="data_command", required=True)
     gen = data_sub.add_parser("generate", help="write the embedded dataset (nuScenes, Argoverse 1.1, Argoverse 2 formats)")
-    gen.add_argument("--out", type=Path, required=True, help="output folder (replaced atomically)")
-    gen.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
+    gen.add_argument("--out", type=Path, required=True,
+                     help="output folder: new, empty, or one written by `data generate` before (replaced atomically)")
+    gen.add_argument("--seed", type=SEED, default=0, help="generator seed (default 0)")
     gen.add_argument("--json", action="store_true", help="print the manifest as JSON")
     gen.set_defaults(func=cmd_data_generate)
     summ = data_sub.add_parser("summary", help="count scenes, samples and agents of a split")
@@ -336,7 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--flavour", choices=sorted(FLAVOURS), default="paper", help="metric definitions (default: paper)")
     ev.add_argument("--oracle-selection", choices=("ade", "frobenius"), default="ade",
                     help="physics oracle: paper's lowest-ADE rule or nuscenes-devkit's Frobenius rule")
-    ev.add_argument("--seed", type=int, default=0, help="seed passed to the method (default 0)")
+    ev.add_argument("--seed", type=SEED, default=0, help="seed passed to the method (default 0)")
     ev.add_argument("--dac", choices=("auto", "on", "off"), default="auto",
                     help="drivable-area compliance DAC_k (k = 1, 5, 6, 10): auto = when the split has maps (default), "
                          "on = require maps, off = skip; nuscenes_devkit flavour tests the devkit's 200-point spline")
@@ -355,10 +437,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--dataroot", type=Path, default=None, help="dataset folder (default: the embedded dataset)")
     tr.add_argument("--out", type=Path, default=None, help="run directory (default runs/<config>-<dataset>-seed<seed>)")
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
-    tr.add_argument("--epochs", type=int, default=None, help="override the number of epochs")
-    tr.add_argument("--seed", type=int, default=None, help="override the seed")
-    tr.add_argument("--workers", type=int, default=None, help="DataLoader worker processes")
-    tr.add_argument("--train-fraction", type=float, default=None, help="train on a nested seeded fraction of the split")
+    tr.add_argument("--epochs", type=POSITIVE_INT, default=None, help="override the number of epochs")
+    tr.add_argument("--seed", type=SEED, default=None, help="override the seed")
+    tr.add_argument("--workers", type=_int_at_least(0), default=None, help="DataLoader worker processes")
+    tr.add_argument("--train-fraction", type=FRACTION, default=None, help="train on a nested seeded fraction of the split")
     tr.add_argument("--backbone-weights", default=None,
                     help="local torchvision state dict for the ResNet backbone (default: seeded random init)")
     tr.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -366,7 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ras = sub.add_parser("raster", help="write one sample's bird's-eye-view input raster as a PNG")
     _add_dataset_options(ras)
-    ras.add_argument("--index", type=int, required=True, help="sample index in the split's deterministic order")
+    ras.add_argument("--index", type=_int_at_least(0), required=True, help="sample index in the split's deterministic order")
     ras.add_argument("--out", type=Path, required=True, help="output .png (written atomically)")
     ras.add_argument("--preset", choices=tuple(RASTER_PRESETS), default="paper",
                      help="geometry: paper = 0.25 m/px 400x400, agent at row 320 col 200 (default); paper_narrow = "
@@ -374,7 +456,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "tiny = 1 m/px 100x100 (tests)")
     ras.add_argument("--fade", choices=("saturation", "value"), default=None,
                      help="history fading: saturation (paper) or value (nuscenes-devkit); default: the preset's")
-    ras.add_argument("--resolution", type=float, default=None, help="override metres per pixel")
+    ras.add_argument("--resolution", type=_float_in(0.0, 100.0, unit=" m/px"), default=None,
+                     help="override metres per pixel (0 < m/px <= 100)")
     ras.add_argument("--no-agents", action="store_true", help="map layers only (the map-only pretraining input)")
     ras.set_defaults(func=cmd_raster)
 
@@ -382,21 +465,21 @@ def build_parser() -> argparse.ArgumentParser:
     sets_sub = sets.add_subparsers(dest="sets_command", required=True)
     build = sets_sub.add_parser("build", help="greedy epsilon-cover (or fixed-size anchors) of a split's futures")
     _add_dataset_options(build)
-    build.add_argument("--epsilon", type=float, default=None,
+    build.add_argument("--epsilon", type=METRES, default=None,
                        help="cover radius, metres (the paper: 1, 2, 3); required for the greedy method")
-    build.add_argument("--size", type=int, default=None,
+    build.add_argument("--size", type=POSITIVE_INT, default=None,
                        help="fixed-size set (MultiPath's 16 / 64 anchors): greedy truncated at the bisected epsilon, "
                             "or k-means with --method kmeans")
     build.add_argument("--method", choices=("greedy", "kmeans"), default="greedy", help="construction (default greedy)")
-    build.add_argument("--max-samples", type=int, default=None,
+    build.add_argument("--max-samples", type=POSITIVE_INT, default=None,
                        help="use a seeded random subset of this many futures (the paper: 60,000 on Argoverse)")
-    build.add_argument("--seed", type=int, default=0, help="shuffle / subset / k-means seed (default 0)")
+    build.add_argument("--seed", type=SEED, default=0, help="shuffle / subset / k-means seed (default 0)")
     build.add_argument("--out", type=Path, required=True, help="output .npz (written atomically)")
     build.set_defaults(func=cmd_sets_build)
     info = sets_sub.add_parser("info", help="size, epsilon, horizon and coverage of a set file (ours or the devkit's .pkl)")
     info.add_argument("file", type=Path, help="set file (.npz from `sets build`, or nuscenes-devkit epsilon_*.pkl)")
     _add_dataset_options(info, required=False)
-    info.add_argument("--epsilon", type=float, default=None, help="radius for the coverage measurement (default: the set's)")
+    info.add_argument("--epsilon", type=METRES, default=None, help="radius for the coverage measurement (default: the set's)")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(func=cmd_sets_info)
 
@@ -407,7 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     fb.add_argument("--preset", choices=tuple(RASTER_PRESETS), default="paper",
                     help="raster geometry (default paper; cpu for the embedded CPU configs)")
     fb.add_argument("--set", type=Path, default=None, help="trajectory-set file: also store its off-road labels r[k]")
-    fb.add_argument("--out", type=Path, required=True, help="cache folder (replaced atomically)")
+    fb.add_argument("--out", type=Path, required=True,
+                    help="cache folder: new, empty, or a feature cache built before (replaced atomically)")
     fb.set_defaults(func=cmd_features_build)
 
     table = sub.add_parser("table", help="regenerate a paper table as CSV")
@@ -418,7 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="real data for a block (repeatable); blocks without one use the embedded dataset")
     table.add_argument("--split", action="append", metavar="DATASET=SPLIT", help="override a block's split (repeatable)")
     table.add_argument("--out", type=Path, default=Path("results/embedded"), help="output folder (default results/embedded)")
-    table.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    table.add_argument("--seed", type=SEED, default=0, help="seed (default 0)")
     table.set_defaults(func=cmd_table)
     return parser
 
@@ -426,11 +510,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error, already printed on one line (2)
+        return exc.code if isinstance(exc.code, int) else EXIT_USER_ERROR
     try:
         return int(args.func(args))
     except BenchError as exc:
         print(f"trajset-bench: error: {exc.one_line()}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except OSError as exc:  # the file system refused a path: read-only, full disk, a file where a folder belongs
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"trajset-bench: error: {where}{exc.strerror or exc}".replace("\n", " "), file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print("trajset-bench: interrupted", file=sys.stderr)

@@ -59,7 +59,7 @@ def overlapping_dataroot(out: Path | str, dataroots: Iterable[Path | str | None]
     return None
 
 
-def _check_not_dataroot(out: Path, dataroots: Iterable[Path | str | None], flag: str) -> None:
+def check_not_dataroot(out: Path, dataroots: Iterable[Path | str | None], flag: str) -> None:
     root = overlapping_dataroot(out, dataroots)
     if root is not None:
         raise OutputError(f"{flag} overlaps the dataroot {root} (it equals, lies inside or contains it); "
@@ -86,7 +86,7 @@ def check_output_file(path: Path, *, dataroots: Iterable[Path | str | None] = ()
     """Refuse an output file that is a folder, whose parent is a file or not writable, or
     that lies inside a dataroot; an existing file the user named is replaced."""
     path = Path(path)
-    _check_not_dataroot(path, dataroots, flag)
+    check_not_dataroot(path, dataroots, flag)
     if path.is_dir():
         raise OutputError(f"{flag} is a folder; give a file name", path=path)
     if path.exists() and not path.is_file():
@@ -99,7 +99,7 @@ def check_output_dir(path: Path, kind: FolderKind, *, dataroots: Iterable[Path |
     """Refuse an output folder that overlaps a dataroot, is a file, or exists with content the
     suite did not write as a folder of `kind` (see the module docstring)."""
     path = Path(path)
-    _check_not_dataroot(path, dataroots, flag)
+    check_not_dataroot(path, dataroots, flag)
     check_replaceable_dir(path, kind, flag=flag)
     _check_parent(path)
 

@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any, Final
 
 from bench.atomic import write_text_atomic
-from bench.errors import DataFormatError, MissingDataError, UnknownNameError
+from bench.errors import DataFormatError, MissingDataError, OutputError, UnknownNameError
+from bench.outputs import check_not_dataroot, check_output_file, read_marker, write_marker
 
 
 def _results_dir() -> Path:
@@ -117,14 +118,16 @@ def build_table(
     from bench.harness import evaluate_method, open_dataset
 
     blocks = {d.dataset: d for d in spec.datasets}
-    rows = []
-    for name in datasets:
+    adapters = []
+    for name in datasets:  # open every block first, so a bad dataroot fails before any work
         if name not in blocks:
             raise UnknownNameError(f"table {spec.name} has no {name!r} block; known: {', '.join(blocks)}")
         block = blocks[name]
         root = dataroots.get(name)
         split = splits.get(name) or (block.embedded_split if root is None else block.real_split)
-        adapter = open_dataset(name, root, split)
+        adapters.append((name, root, open_dataset(name, root, split)))
+    rows = []
+    for name, root, adapter in adapters:
         for label, method in spec.rows:
             result = evaluate_method(adapter, method, flavour=spec.flavour, seed=seed, progress=progress)
             row: dict[str, Any] = {
@@ -152,6 +155,35 @@ def format_rows(spec: TableSpec, rows: Sequence[dict[str, Any]]) -> str:
 def write_atomic(path: Path, text: str) -> None:
     """Write `text` to `path` via a temporary file and a rename."""
     write_text_atomic(path, text)
+
+
+def _is_table_csv(path: Path) -> bool:
+    """Whether `path` starts with the header every table CSV of the suite has."""
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            header = next(csv.reader(fh), [])
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return False
+    return tuple(header[: len(COLUMNS)]) == COLUMNS
+
+
+def check_table_output(path: Path, *, dataroots: Sequence[Path | str | None] = ()) -> None:
+    """Refuse, before any work, a table CSV path that overlaps a dataroot, is a folder, sits
+    under a file, or would replace a file the suite did not write: an existing CSV is replaced
+    only in a folder the suite created or when it is one of the suite's table CSVs."""
+    check_not_dataroot(path.parent, dataroots, "--out")
+    check_output_file(path, dataroots=dataroots)
+    if path.exists() and read_marker(path.parent) != "tables" and not _is_table_csv(path):
+        raise OutputError("exists and is not a trajset-bench table CSV; the suite replaces only its own files, "
+                          "so choose another --out", path=path)
+
+
+def write_table(path: Path, text: str) -> None:
+    """Write a table CSV atomically; a folder this call creates is marked as the suite's."""
+    created = not path.parent.exists()
+    write_text_atomic(path, text)
+    if created:
+        write_marker(path.parent, "tables")
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
@@ -191,7 +223,7 @@ def compare_to_paper(computed: Sequence[dict[str, str]], paper: Sequence[dict[st
     problems = []
     for row in computed:
         s = suffix.get(row["dataset"], "")
-        if not s or row["label"] not in by_label:
+        if row.get("data") != "real" or not s or row["label"] not in by_label:  # embedded blocks are not the paper's data
             continue
         for col, tol in PAPER_TOLERANCE.items():
             a, b = float(row[col]), float(by_label[row["label"]][f"{col}_{s}"])

@@ -166,10 +166,9 @@ def test_missing_map_is_clear(embedded_root, tmp_path):
 
 def test_unknown_method_and_dataset(capsys):
     for argv in (["eval", "--dataset", "nuscenes", "--method", "nope"], ["eval", "--dataset", "nope", "--method", "cv"]):
-        with pytest.raises(SystemExit) as exc:
-            main(argv)
-        assert exc.value.code == 2
-        assert "invalid choice" in capsys.readouterr().err
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "invalid choice" in err and err.count("\n") == 1 and err.startswith("trajset-bench: error:")
     from bench.errors import UnknownNameError
     from bench.registry import get_method
 

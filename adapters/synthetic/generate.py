@@ -13,6 +13,7 @@ from adapters.synthetic.argoverse2_writer import write_argoverse2
 from adapters.synthetic.nuscenes_writer import write_nuscenes
 from adapters.synthetic.town import build_town
 from bench.atomic import atomic_dir
+from bench.outputs import check_output_dir
 
 GENERATOR_VERSION: Final = 1
 MANIFEST: Final = "trajset_embedded.json"
@@ -49,5 +50,7 @@ def ensure_embedded(seed: int = 0) -> Path:
     if seed:
         root = root.with_name(root.name.replace("seed0", f"seed{seed}"))
     if not (root / MANIFEST).is_file():
+        # $TRAJSET_BENCH_CACHE is the user's setting: never replace a folder there we did not write
+        check_output_dir(root, "embedded_dataset", flag="the embedded-dataset folder ($TRAJSET_BENCH_CACHE)")
         generate(root, seed)
     return root
