@@ -13,7 +13,7 @@ from adapters.synthetic.argoverse2_writer import write_argoverse2
 from adapters.synthetic.nuscenes_writer import write_nuscenes
 from adapters.synthetic.town import build_town
 from bench.atomic import atomic_dir
-from bench.outputs import check_output_dir
+from bench.outputs import check_output_dir, read_marker, write_marker
 
 GENERATOR_VERSION: Final = 1
 MANIFEST: Final = "trajset_embedded.json"
@@ -25,7 +25,10 @@ def generate(out: Path, seed: int = 0) -> dict[str, object]:
     Everything is written into a temporary sibling folder first and renamed into place,
     so an interrupted run leaves no half-written dataset.
     """
-    with atomic_dir(Path(out), "embedded_dataset") as tmp:
+    out = Path(out)
+    if (out / MANIFEST).is_file() and read_marker(out) is None:
+        write_marker(out, "embedded_dataset")  # generated before folders carried markers: the manifest is ours
+    with atomic_dir(out, "embedded_dataset") as tmp:
         town = build_town()
         manifest: dict[str, object] = {
             "generator_version": GENERATOR_VERSION,
