@@ -22,36 +22,58 @@ import numpy as np
 import pandas as pd
 
 from adapters.base import DatasetAdapter
+from adapters.readers import require_file
 from bench.drivable import DrivableRaster
 from bench.errors import DataFormatError, MissingDataError
 from bench.kinematics import finite_difference_state, headings_from_positions
 from bench.protocols import ARGOVERSE1, Protocol
 from bench.schema import MapGeometry, MapRef, Sample
-from bench.typing import NDArrayAny
+from bench.typing import NDArrayAny, NDArrayFloat
+from bench.validate import bad_coordinate_rows, check_coordinates
 
 COLUMNS: Final = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
 IMPUTED_SIZE_M: Final = np.array([4.5, 2.0])
 CITIES: Final = ("PIT", "MIA")
 
 
+def _numeric_column(df: pd.DataFrame, col: str, path: Path) -> NDArrayFloat:
+    """Column `col` as float64: empty cells and NaN / inf spellings (also `1e999`) read as
+    non-finite values, for the coordinate rule to judge; any other text is an error."""
+    values = pd.to_numeric(df[col], errors="coerce").to_numpy(np.float64)
+    raw = df[col].to_numpy()
+    for i in np.flatnonzero(np.isnan(values) & pd.notna(raw)):
+        try:
+            values[i] = float(str(raw[i]))
+        except ValueError:
+            raise DataFormatError(f"non-numeric {col} {str(raw[i])[:40]!r} on data row {i + 1}",
+                                  dataset="argoverse1", path=path) from None
+    return values
+
+
 def read_sequence_csv(path: Path) -> pd.DataFrame:
-    """Read and validate one forecasting CSV; errors name the file and the problem."""
+    """Read and validate one forecasting CSV; errors name the file and the problem.
+
+    X and Y may hold NaN / inf (the caller applies the coordinate rule per track); a
+    TIMESTAMP must be a finite number, since timestamps define the frames of every track.
+    """
+    require_file(path, dataset="argoverse1", what="sequence CSV")
     try:
         df = pd.read_csv(path, dtype={"TRACK_ID": str, "OBJECT_TYPE": str, "CITY_NAME": str})
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError) as exc:
         raise DataFormatError(f"malformed CSV ({exc})".splitlines()[0], dataset="argoverse1", path=path) from None
+    except OSError as exc:
+        raise DataFormatError(f"cannot read the sequence CSV ({exc.strerror})", dataset="argoverse1", path=path) from None
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise DataFormatError(f"CSV lacks column(s) {', '.join(missing)}", dataset="argoverse1", path=path)
+    for col in ("TRACK_ID", "OBJECT_TYPE", "CITY_NAME"):
+        if df[col].isna().any():
+            row = int(np.flatnonzero(df[col].isna().to_numpy())[0])
+            raise DataFormatError(f"empty {col} on data row {row + 1}", dataset="argoverse1", path=path)
     for col in ("TIMESTAMP", "X", "Y"):
-        numeric = pd.to_numeric(df[col], errors="coerce")
-        bad = numeric.isna() & df[col].notna() | df[col].isna()
-        if bad.any():
-            row = int(np.flatnonzero(bad.to_numpy())[0])
-            raise DataFormatError(
-                f"non-numeric {col} {df[col].iloc[row]!r} on data row {row + 1}", dataset="argoverse1", path=path
-            )
-        df[col] = numeric.astype(np.float64)
+        df[col] = _numeric_column(df, col, path)
+    check_coordinates(df[["TIMESTAMP"]].to_numpy(), what="TIMESTAMP column", rows=np.arange(1, len(df) + 1),
+                      columns=("TIMESTAMP",), dataset="argoverse1", path=path, limit=np.inf)
     if (df["OBJECT_TYPE"] == "AGENT").groupby(df["TRACK_ID"]).any().sum() != 1:
         raise DataFormatError("expected exactly one AGENT track", dataset="argoverse1", path=path)
     return df
@@ -86,6 +108,12 @@ class Argoverse1Adapter(DatasetAdapter):
     def _data_dir(self) -> Path:
         return self.dataroot / "data" if self.split == "sample" else self.dataroot / self.split / "data"
 
+    def split_folder(self) -> Path:
+        return self._data_dir()
+
+    def no_samples_hint(self) -> str:
+        return "no sequence CSV in the folder"
+
     def scene_ids(self) -> list[str]:
         stems = [p.stem for p in self._data_dir().glob("*.csv")]
         return sorted(stems, key=lambda s: (0, int(s), s) if s.isdigit() else (1, 0, s))
@@ -112,13 +140,26 @@ class Argoverse1Adapter(DatasetAdapter):
             )
         frame = np.searchsorted(times, df["TIMESTAMP"].to_numpy())
         city = str(df["CITY_NAME"].iloc[0])
+        if self.map_dir is not None and city not in CITIES:
+            raise DataFormatError(f"CITY_NAME {city[:40]!r} is not one of {', '.join(CITIES)}", dataset=self.name, path=path)
         map_ref = MapRef("argoverse1", str(self.map_dir), city) if self.map_dir is not None else None
         h = p.history_steps
+        # The AGENT track is predicted: a bad X / Y on one of its frames is an error naming the
+        # row. In any other track the row is dropped (that frame reads as missing) and counted.
+        xy_all = df[["X", "Y"]].to_numpy(np.float64)
+        bad = bad_coordinate_rows(xy_all)
+        is_agent = (df["OBJECT_TYPE"] == "AGENT").to_numpy()
+        used = is_agent & (frame < needed)
+        check_coordinates(xy_all[used], what=f"AGENT track {df['TRACK_ID'][is_agent].iloc[0]}",
+                          rows=[f"{i + 1} (frame {f})" for i, f in zip(np.flatnonzero(used), frame[used], strict=True)],
+                          columns=("X", "Y"), dataset=self.name, path=path)
+        self.note_bad_neighbour_frames(scene_id, int((bad & ~is_agent).sum()))
         tracks: dict[str, tuple[str, NDArrayAny, NDArrayAny]] = {}
         for track_id, rows in df.groupby("TRACK_ID", sort=True):
+            good = rows.index[~bad[rows.index]]
             xy = np.full((times.size, 2), np.nan)
-            xy[frame[rows.index], 0] = rows["X"].to_numpy()
-            xy[frame[rows.index], 1] = rows["Y"].to_numpy()
+            xy[frame[good], 0] = rows.loc[good, "X"].to_numpy()
+            xy[frame[good], 1] = rows.loc[good, "Y"].to_numpy()
             tracks[str(track_id)] = (str(rows["OBJECT_TYPE"].iloc[0]), xy, ~np.isnan(xy[:, 0]))
         agent_id = next(t for t, (kind, _, _) in tracks.items() if kind == "AGENT")
         _, axy, avalid = tracks[agent_id]

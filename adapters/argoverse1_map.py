@@ -17,10 +17,12 @@ from typing import Final
 
 import numpy as np
 
+from adapters.readers import require_file
 from bench.drivable import DrivableRaster
 from bench.errors import DataFormatError, MissingMapError
 from bench.schema import MapGeometry
 from bench.typing import NDArrayAny, NDArrayFloat
+from bench.validate import check_coordinates
 
 CITY_IDS: Final = {"PIT": 10314, "MIA": 10316}
 RASTER_DATE: Final = "2019_05_28"
@@ -65,9 +67,9 @@ class CityMap:
 
 
 def _require(path: Path, city: str) -> Path:
-    if not path.is_file():
+    if not path.exists():
         raise MissingMapError(f"map file for {city} is missing", dataset="argoverse1", path=path)
-    return path
+    return require_file(path, dataset="argoverse1", what=f"map file for {city}")
 
 
 def _load_npy(path: Path, city: str) -> NDArrayAny:
@@ -105,6 +107,13 @@ def parse_vector_map(path: Path) -> dict[int, LaneSegment]:
                 raise DataFormatError(f"unknown XML element <{item.tag}>", dataset="argoverse1", path=path)
     except (KeyError, ValueError) as exc:
         raise DataFormatError(f"vector map has a bad or missing field ({exc})", dataset="argoverse1", path=path) from None
+    ids = list(nodes)
+    check_coordinates(np.array([nodes[i] for i in ids], dtype=np.float64).reshape(-1, 2), what="vector map",
+                      rows=[f"{n} (node id {i})" for n, i in enumerate(ids)], dataset="argoverse1", path=path)
+    short = next((lane for lane in lanes.values() if len(lane.centerline) < 2), None)
+    if short is not None:
+        raise DataFormatError(f"lane {short.lane_id} has {len(short.centerline)} node(s); a centreline needs at least 2",
+                              dataset="argoverse1", path=path)
     return lanes
 
 
@@ -165,10 +174,12 @@ def load_city_map(map_dir: Path, city: str) -> CityMap:
     lanes = parse_vector_map(_require(vector_map_path(map_dir, city), city))
     mask = _load_npy(drivable_raster_path(map_dir, city), city)
     se2 = _load_npy(se2_path(map_dir, city), city)
-    if mask.ndim != 2 or se2.shape != (3, 3):
-        raise DataFormatError(
-            f"expected a 2-D raster and a 3x3 SE(2), got {mask.shape} and {se2.shape}", dataset="argoverse1", path=map_dir
-        )
+    if mask.ndim != 2 or mask.dtype.kind not in "biu" or min(mask.shape) == 0:
+        raise DataFormatError(f"expected a non-empty 2-D integer raster, got {mask.dtype} {mask.shape}",
+                              dataset="argoverse1", path=drivable_raster_path(map_dir, city))
+    if se2.shape != (3, 3) or se2.dtype.kind not in "iuf" or not np.isfinite(se2).all():
+        raise DataFormatError(f"expected a finite 3x3 SE(2) matrix, got {se2.dtype} {se2.shape}",
+                              dataset="argoverse1", path=se2_path(map_dir, city))
     drivable = DrivableRaster(mask=mask.astype(np.uint8), city_to_pixel=se2.astype(np.float64), round_to_metre=True)
     shells, holes = _raster_polygons(drivable)
     geometry = MapGeometry(

@@ -16,19 +16,21 @@ A folder that holds scenario or log folders directly (no split level) is split `
 from __future__ import annotations
 
 from collections.abc import Iterator
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
-from typing import Final, Literal
+from typing import Any, Final, Literal
 
 import numpy as np
 import pandas as pd
 
 from adapters.base import DatasetAdapter
+from adapters.readers import ColumnKind, float_array, json_kind, read_columns, read_json
 from bench.errors import DataFormatError, MissingDataError, MissingMapError
 from bench.kinematics import MOVING_DISPLACEMENT_M, finite_difference_state
 from bench.protocols import ARGOVERSE2, AV2_SENSOR_AV1_WINDOW, Protocol
 from bench.schema import MapGeometry, MapRef, Sample
-from bench.typing import NDArrayAny
+from bench.typing import NDArrayAny, NDArrayFloat
+from bench.validate import bad_coordinate_rows, check_coordinates
 
 VEHICLE_CATEGORIES: Final = frozenset(
     {"REGULAR_VEHICLE", "LARGE_VEHICLE", "BUS", "BOX_TRUCK", "TRUCK", "TRUCK_CAB", "VEHICULAR_TRAILER",
@@ -36,6 +38,23 @@ VEHICLE_CATEGORIES: Final = frozenset(
 )
 DEFAULT_SIZE_M: Final = np.array([4.5, 2.0])
 SPLITS: Final = ("train", "val", "test")
+
+# Every column each table is read for (checked for presence and type by `read_columns`).
+STATE_COLUMNS: Final = ("position_x", "position_y", "heading", "velocity_x", "velocity_y")
+SCENARIO_COLUMNS: Final[dict[str, ColumnKind]] = {
+    "track_id": "str", "object_type": "str", "object_category": "int", "timestep": "int",
+    **dict.fromkeys(STATE_COLUMNS, "float"),
+    "focal_track_id": "str", "start_timestamp": "float", "end_timestamp": "float", "num_timestamps": "int",
+}
+SCORED_CATEGORIES: Final = (2, 3)  # av2 TrackCategory SCORED_TRACK, FOCAL_TRACK
+QUATERNION: Final = ("qw", "qx", "qy", "qz")
+TRANSLATION: Final = ("tx_m", "ty_m", "tz_m")
+ANNOTATION_VALUES: Final = (*QUATERNION, *TRANSLATION, "length_m", "width_m")
+ANNOTATION_COLUMNS: Final[dict[str, ColumnKind]] = {
+    "timestamp_ns": "int", "track_uuid": "str", "category": "str", **dict.fromkeys(ANNOTATION_VALUES, "float"),
+}
+POSE_COLUMNS: Final[dict[str, ColumnKind]] = {"timestamp_ns": "int", **dict.fromkeys(QUATERNION + TRANSLATION, "float")}
+IDENTITY_QUATERNION: Final = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def _is_scenario_dir(d: Path) -> bool:
@@ -68,6 +87,14 @@ class Argoverse2Adapter(DatasetAdapter):
     def _split_dir(self) -> Path:
         return self.dataroot if self.split == "sample" else self.dataroot / self.split
 
+    def split_folder(self) -> Path:
+        return self._split_dir()
+
+    def no_samples_hint(self) -> str:
+        if self.source == "sensor":
+            return "no moving vehicle is observed on every frame of a window"
+        return "no scenario has a focal track"
+
     @cached_property
     def source(self) -> Literal["scenarios", "sensor"]:
         """`scenarios` (motion forecasting) or `sensor` (sensor-dataset logs)."""
@@ -90,121 +117,180 @@ class Argoverse2Adapter(DatasetAdapter):
 
     # -- motion-forecasting scenarios -------------------------------------------------------
     def _scenario_sample(self, folder: Path) -> Sample:
-        from av2.datasets.motion_forecasting.scenario_serialization import (
-            load_argoverse_scenario_parquet,
-        )
+        """The focal track's sample of one scenario (parquet read by `read_columns`).
 
+        Rows are named by their 0-based index in the table. A bad position, heading or
+        velocity of the focal track or of a scored track is an error; a bad position or
+        heading of any other track makes that timestep missing (counted).
+        """
         path = folder / f"scenario_{folder.name}.parquet"
-        try:
-            scenario = load_argoverse_scenario_parquet(path)
-        except Exception as exc:  # noqa: BLE001 - pyarrow and av2 raise many types for bad files
-            raise DataFormatError(f"unreadable scenario parquet ({type(exc).__name__}: {exc})".splitlines()[0], dataset=self.name, path=path) from None
+        df = read_columns(path, SCENARIO_COLUMNS, dataset=self.name, what="scenario parquet")
+        if df.empty:
+            raise DataFormatError("scenario table has no rows", dataset=self.name, path=path)
         p = self.protocol
         h, t = p.history_steps, p.future_steps
         n_steps = h + t
-
-        def dense(track: object) -> tuple[NDArrayAny, NDArrayAny, NDArrayAny, NDArrayAny]:
-            xy = np.zeros((n_steps, 2))
-            heading = np.zeros(n_steps)
-            vel = np.zeros((n_steps, 2))
-            valid = np.zeros(n_steps, bool)
-            for st in track.object_states:  # type: ignore[attr-defined]
-                if 0 <= st.timestep < n_steps:
-                    xy[st.timestep] = st.position
-                    heading[st.timestep] = st.heading
-                    vel[st.timestep] = st.velocity
-                    valid[st.timestep] = True
-            return xy, heading, vel, valid
-
-        focal = [tr for tr in scenario.tracks if tr.track_id == scenario.focal_track_id]
-        if not focal:
-            raise DataFormatError(f"focal track {scenario.focal_track_id!r} not among the tracks", dataset=self.name, path=path)
-        xy, heading, vel, valid = dense(focal[0])
-        if not valid[h - 1]:
+        focal_id = str(df["focal_track_id"].iloc[0])
+        codes, ids = pd.factorize(df["track_id"], sort=True)
+        step = df["timestep"].to_numpy(np.int64)
+        values = df[list(STATE_COLUMNS)].to_numpy(np.float64)
+        inside = (step >= 0) & (step < n_steps)
+        scored = (df["track_id"] == focal_id).to_numpy() | df["object_category"].isin(SCORED_CATEGORIES).to_numpy()
+        labels = np.array([f"{i} (timestep {s})" for i, s in enumerate(step)], dtype=object)
+        first_bad = np.flatnonzero(scored & inside & bad_coordinate_rows(values))
+        if first_bad.size:
+            rows = scored & inside & (codes == codes[first_bad[0]])
+            role = "focal" if ids[codes[first_bad[0]]] == focal_id else "scored"
+            check_coordinates(values[rows], what=f"{role} track {ids[codes[first_bad[0]]]}", rows=labels[rows],
+                              columns=STATE_COLUMNS, dataset=self.name, path=path)
+        dropped = inside & bad_coordinate_rows(values[:, :3])  # position, heading: what neighbours use
+        self.note_bad_neighbour_frames(folder.name, int(dropped.sum()))
+        good = inside & ~dropped
+        n = len(ids)
+        xy = np.zeros((n, n_steps, 2))
+        heading = np.zeros((n, n_steps))
+        vel = np.zeros((n, n_steps, 2))
+        valid = np.zeros((n, n_steps), bool)
+        xy[codes[good], step[good]] = values[good, 0:2]
+        heading[codes[good], step[good]] = values[good, 2]
+        vel[codes[good], step[good]] = values[good, 3:5]
+        valid[codes[good], step[good]] = True
+        kinds = df["object_type"].to_numpy()[np.unique(codes, return_index=True)[1]]
+        where_focal = np.flatnonzero(ids == focal_id)
+        if not where_focal.size:
+            raise DataFormatError(f"focal track {focal_id!r} not among the tracks", dataset=self.name, path=path)
+        f = int(where_focal[0])
+        if not valid[f, h - 1]:
             raise DataFormatError("focal track is not observed at the present timestep", dataset=self.name, path=path)
-        state = finite_difference_state(xy[:h], heading[:h], valid[:h], p.hz, p.stride_steps)
-        others = [(tr, *dense(tr)) for tr in scenario.tracks if tr.track_id != scenario.focal_track_id]
-        others = [o for o in others if o[4][:h].any()]
+        state = finite_difference_state(xy[f, :h], heading[f, :h], valid[f, :h], p.hz, p.stride_steps)
+        others = [i for i in range(n) if i != f and valid[i, :h].any()]
+        start_ns, end_ns = (float(df[c].iloc[0]) for c in ("start_timestamp", "end_timestamp"))
+        check_coordinates(np.array([[start_ns, end_ns]]), what="scenario timestamps", rows=[0],
+                          columns=("start_timestamp", "end_timestamp"), dataset=self.name, path=path, limit=np.inf)
+        num = int(df["num_timestamps"].iloc[0])
+        # av2 interpolates the timestamps linearly from start to end over num_timestamps.
+        present_ns = start_ns + (end_ns - start_ns) * (h - 1) / (num - 1) if num >= h and num > 1 else 0.0
         map_path = folder / f"log_map_archive_{folder.name}.json"
-        ts = np.asarray(scenario.timestamps_ns, dtype=np.float64)
         return Sample(
             dataset=self.name,
             split=self.split,
             protocol=p.name,
             scene_id=folder.name,
-            agent_id=str(scenario.focal_track_id),
+            agent_id=focal_id,
             frame_id=str(h - 1),
-            timestamp_s=float(ts[h - 1]) * 1e-9 if ts.size >= h else 0.0,
+            timestamp_s=present_ns * 1e-9,
             hz=p.hz,
-            agent_category=str(focal[0].object_type.value),
+            agent_category=str(kinds[f]),
             agent_size_m=DEFAULT_SIZE_M,
-            history_xy=xy[:h],
-            history_heading=heading[:h],
-            history_velocity=vel[:h],
-            history_valid=valid[:h],
-            future_xy=xy[h:],
-            future_valid=valid[h:],
-            speed_mps=float(np.hypot(*vel[h - 1])),
+            history_xy=xy[f, :h],
+            history_heading=heading[f, :h],
+            history_velocity=vel[f, :h],
+            history_valid=valid[f, :h],
+            future_xy=xy[f, h:],
+            future_valid=valid[f, h:],
+            speed_mps=float(np.hypot(*vel[f, h - 1])),
             accel_mps2=state.accel_mps2,
             yaw_rate_radps=state.yaw_rate_radps,
-            neighbour_ids=tuple(str(o[0].track_id) for o in others),
-            neighbour_categories=tuple(str(o[0].object_type.value) for o in others),
-            neighbour_xy=np.stack([o[1][:h] for o in others]) if others else np.zeros((0, h, 2)),
-            neighbour_heading=np.stack([o[2][:h] for o in others]) if others else np.zeros((0, h)),
-            neighbour_valid=np.stack([o[4][:h] for o in others]) if others else np.zeros((0, h), bool),
+            neighbour_ids=tuple(str(ids[o]) for o in others),
+            neighbour_categories=tuple(str(kinds[o]) for o in others),
+            neighbour_xy=xy[others, :h],
+            neighbour_heading=heading[others, :h],
+            neighbour_valid=valid[others, :h],
             neighbour_size_m=np.tile(DEFAULT_SIZE_M, (len(others), 1)),
             map_ref=MapRef("argoverse2", str(map_path), folder.name),
         )
 
     # -- sensor-dataset logs ----------------------------------------------------------------
-    def _iter_log(self, log_dir: Path) -> Iterator[Sample]:
+    def _ego_poses(self, log_dir: Path, times: NDArrayAny) -> tuple[NDArrayFloat, NDArrayFloat]:
+        """(F, 3, 3) rotations and (F, 3) translations of the ego pose at each of `times`.
+
+        Every track of a frame is moved into the city frame with its ego pose, so a bad pose
+        at a used timestamp is an error naming `city_SE3_egovehicle.feather` and the row.
+        """
         from av2.geometry.geometry import quat_to_mat
-        from av2.utils.io import read_city_SE3_ego
+
+        path = log_dir / "city_SE3_egovehicle.feather"
+        poses = read_columns(path, POSE_COLUMNS, dataset=self.name, what="ego-pose feather")
+        pose_ts = poses["timestamp_ns"].to_numpy(np.int64)
+        last_row = {int(ts): i for i, ts in enumerate(pose_ts)}
+        if missing := [int(ts) for ts in times if int(ts) not in last_row]:
+            raise DataFormatError(f"no ego pose for annotation timestamp {missing[0]}", dataset=self.name, path=path)
+        rows = np.array([last_row[int(ts)] for ts in times], dtype=np.int64)
+        values = poses[list(QUATERNION + TRANSLATION)].to_numpy(np.float64)[rows]
+        check_coordinates(values, what="ego pose", rows=[f"{r} (timestamp_ns {pose_ts[r]})" for r in rows],
+                          columns=QUATERNION + TRANSLATION, dataset=self.name, path=path)
+        if (zero := np.flatnonzero(np.linalg.norm(values[:, :4], axis=1) == 0)).size:
+            raise DataFormatError(f"ego pose, row {rows[zero[0]]}: zero rotation quaternion", dataset=self.name, path=path)
+        return quat_to_mat(values[:, :4]), values[:, 4:7]
+
+    def _iter_log(self, log_dir: Path) -> Iterator[Sample]:
+        """Windows over one sensor log: every moving vehicle observed on all frames is a sample.
+
+        A bad annotation row (position, rotation or size non-finite or beyond 1e6, or a zero
+        rotation quaternion) is an error when it falls in a window where its track would be
+        predicted (a vehicle observed on every frame but the bad ones, unless its good end
+        points show it is not moving), and a missing frame (counted) anywhere else. Rows are
+        named by their 0-based index in the table.
+        """
+        from av2.geometry.geometry import quat_to_mat
 
         ann_path = next((log_dir / n for n in ("annotations_with_ego.feather", "annotations.feather") if (log_dir / n).is_file()), None)
         if ann_path is None:
             raise MissingDataError("no annotations.feather in the log", dataset=self.name, path=log_dir)
-        try:
-            ann = pd.read_feather(ann_path)
-            poses = read_city_SE3_ego(log_dir)
-        except Exception as exc:  # noqa: BLE001 - pyarrow raises many types for bad files
-            raise DataFormatError(f"unreadable feather ({type(exc).__name__}: {exc})".splitlines()[0], dataset=self.name, path=log_dir) from None
-        needed = {"timestamp_ns", "track_uuid", "category", "length_m", "width_m", "qw", "qx", "qy", "qz", "tx_m", "ty_m"}
-        if missing := needed - set(ann.columns):
-            raise DataFormatError(f"annotations lack column(s) {', '.join(sorted(missing))}", dataset=self.name, path=ann_path)
-        times = np.sort(ann["timestamp_ns"].unique())
-        if missing_pose := [int(t) for t in times if int(t) not in poses]:
-            raise DataFormatError(f"no ego pose for annotation timestamp {missing_pose[0]}", dataset=self.name, path=log_dir / "city_SE3_egovehicle.feather")
-        frame = np.searchsorted(times, ann["timestamp_ns"].to_numpy())
-        ego_r = np.stack([poses[int(t)].rotation for t in times])[frame]
-        ego_t = np.stack([poses[int(t)].translation for t in times])[frame]
-        obj_r = quat_to_mat(ann[["qw", "qx", "qy", "qz"]].to_numpy(np.float64))
-        city_xyz = np.einsum("nij,nj->ni", ego_r, ann[["tx_m", "ty_m", "tz_m"]].to_numpy(np.float64)) + ego_t
-        city_r = ego_r @ obj_r
+        ann = read_columns(ann_path, ANNOTATION_COLUMNS, dataset=self.name, what="annotations feather")
+        if ann.empty:
+            raise DataFormatError("annotation table has no rows", dataset=self.name, path=ann_path)
+        ann_ts = ann["timestamp_ns"].to_numpy(np.int64)
+        times = np.unique(ann_ts)
+        frame = np.searchsorted(times, ann_ts)
+        ego_r, ego_t = self._ego_poses(log_dir, times)
+        values = ann[list(ANNOTATION_VALUES)].to_numpy(np.float64)
+        bad = bad_coordinate_rows(values) | ~np.any(values[:, :4], axis=1)  # a zero quaternion is no rotation
+        quat = np.where(bad[:, None], IDENTITY_QUATERNION, values[:, :4])
+        obj_t = np.where(bad[:, None], 0.0, values[:, 4:7])
+        city_xyz = np.einsum("nij,nj->ni", ego_r[frame], obj_t) + ego_t[frame]
+        city_r = ego_r[frame] @ quat_to_mat(quat)
         yaw = np.arctan2(city_r[:, 1, 0], city_r[:, 0, 0])
 
         n_frames = times.size
-        track_ids = sorted(ann["track_uuid"].unique())
-        index = {tid: i for i, tid in enumerate(track_ids)}
-        rows = ann["track_uuid"].map(index).to_numpy()
-        xy = np.zeros((len(track_ids), n_frames, 2))
-        head = np.zeros((len(track_ids), n_frames))
-        valid = np.zeros((len(track_ids), n_frames), bool)
-        xy[rows, frame] = city_xyz[:, :2]
-        head[rows, frame] = yaw
-        valid[rows, frame] = True
-        cats = ann.groupby("track_uuid")["category"].first().reindex(track_ids).to_numpy()
-        sizes = ann.groupby("track_uuid")[["length_m", "width_m"]].median().reindex(track_ids).to_numpy()
+        codes, track_ids = pd.factorize(ann["track_uuid"], sort=True)
+        n_tracks = len(track_ids)
+        xy = np.zeros((n_tracks, n_frames, 2))
+        head = np.zeros((n_tracks, n_frames))
+        valid = np.zeros((n_tracks, n_frames), bool)
+        bad_cell = np.zeros((n_tracks, n_frames), bool)
+        row_of = np.full((n_tracks, n_frames), -1, dtype=np.int64)
+        good = ~bad
+        xy[codes[good], frame[good]] = city_xyz[good, :2]
+        head[codes[good], frame[good]] = yaw[good]
+        valid[codes[good], frame[good]] = True
+        bad_cell[codes[bad], frame[bad]] = True
+        row_of[codes, frame] = np.arange(len(ann))
+        cats = ann["category"].to_numpy()[np.unique(codes, return_index=True)[1]]
+        medians = ann[good].groupby(codes[good])[["length_m", "width_m"]].median().reindex(range(n_tracks))
+        sizes = np.where(np.isnan(medians.to_numpy(np.float64)), DEFAULT_SIZE_M, medians.to_numpy(np.float64))
+        self.note_bad_neighbour_frames(log_dir.name, int(bad_cell.sum()))
 
         p = self.protocol
         h, t = p.history_steps, p.future_steps
-        map_dir = log_dir / "map"
-        map_ref = MapRef("argoverse2", str(map_dir), log_dir.name)
+        map_ref = MapRef("argoverse2", str(log_dir / "map"), log_dir.name)
+        vehicle = np.isin(cats, list(VEHICLE_CATEGORIES))
         for present in range(h - 1, n_frames - t, max(1, p.window_stride_steps)):
             lo, hi = present - h + 1, present + t + 1
             full = valid[:, lo:hi].all(1)
             disp = np.linalg.norm(xy[:, hi - 1] - xy[:, lo], axis=-1)
-            agents = np.flatnonzero(full & (disp >= MOVING_DISPLACEMENT_M) & np.isin(cats, list(VEHICLE_CATEGORIES)))
+            # Vehicles kept out of this window only by bad rows would have been predicted unless
+            # their (good) end points show them parked: a bad value there is never skipped.
+            for a in np.flatnonzero(vehicle & ~full & (valid | bad_cell)[:, lo:hi].all(1)):
+                if valid[a, lo] and valid[a, hi - 1] and disp[a] < MOVING_DISPLACEMENT_M:
+                    continue
+                rows = row_of[a, lo:hi][bad_cell[a, lo:hi]]
+                what, labels = f"{cats[a]} track {track_ids[a]}", [f"{r} (timestamp_ns {ann_ts[r]})" for r in rows]
+                check_coordinates(values[rows], what=what, rows=labels, columns=ANNOTATION_VALUES, dataset=self.name,
+                                  path=ann_path)
+                raise DataFormatError(f"{what}, row {labels[0]}: rotation is the zero quaternion", dataset=self.name,
+                                      path=ann_path)
+            agents = np.flatnonzero(full & (disp >= MOVING_DISPLACEMENT_M) & vehicle)
             present_tracks = np.flatnonzero(valid[:, lo : present + 1].any(1))
             for a in agents:
                 others = present_tracks[present_tracks != a]
@@ -246,26 +332,78 @@ class Argoverse2Adapter(DatasetAdapter):
         return load_av2_map(Path(ref.path))
 
 
-def load_av2_map(path: Path) -> MapGeometry:
-    """A scenario's `log_map_archive_<id>.json` or a sensor log's `map/` folder as geometry."""
-    from av2.map.map_api import ArgoverseStaticMap
-
+def _map_file(path: Path) -> Path:
+    """The map JSON a MapRef names: the file itself, or the one archive in a log's `map/`."""
     if path.is_dir():
-        if not list(path.glob("log_map_archive_*.json")):
+        files = sorted(path.glob("log_map_archive_*.json"))
+        if not files:
             raise MissingMapError("no log_map_archive_*.json in the map folder", dataset="argoverse2", path=path)
-        loader = lambda: ArgoverseStaticMap.from_map_dir(path, build_raster=False)  # noqa: E731
-    else:
-        if not path.is_file():
-            raise MissingMapError("map file is missing", dataset="argoverse2", path=path)
-        loader = lambda: ArgoverseStaticMap.from_json(path)  # noqa: E731
-    try:
-        static_map = loader()  # type: ignore[no-untyped-call]
-    except Exception as exc:  # noqa: BLE001 - av2 raises KeyError/ValueError/JSONDecodeError for bad maps
-        raise DataFormatError(f"unreadable map ({type(exc).__name__}: {exc})".splitlines()[0], dataset="argoverse2", path=path) from None
-    return MapGeometry(
-        drivable_areas=tuple(da.xyz[:, :2] for _, da in sorted(static_map.vector_drivable_areas.items())),
-        lane_centerlines=tuple(
-            static_map.get_lane_segment_centerline(lid)[:, :2] for lid in sorted(static_map.vector_lane_segments)
-        ),
-        crossings=tuple(pc.polygon[:, :2] for _, pc in sorted(static_map.vector_pedestrian_crossings.items())),
-    )
+        if len(files) > 1:
+            raise DataFormatError(f"{len(files)} log_map_archive_*.json files in the map folder, expected one",
+                                  dataset="argoverse2", path=path)
+        path = files[0]
+    if not path.exists():
+        raise MissingMapError("map file is missing", dataset="argoverse2", path=path)
+    return path
+
+
+def _points(value: Any, what: str, path: Path, at_least: int) -> NDArrayFloat:
+    """A list of `{x, y, z}` vertices as (N, 3) city metres (z 0 when absent), checked for
+    type, count and range."""
+    if not isinstance(value, list) or not all(isinstance(v, dict) and {"x", "y"} <= set(v) for v in value):
+        raise DataFormatError(f"{what} is not a list of {{x, y, z}} vertices", dataset="argoverse2", path=path)
+    xyz = float_array([[v["x"], v["y"], v.get("z", 0.0)] for v in value], (None, 3), what=what,
+                      dataset="argoverse2", path=path)
+    if len(xyz) < at_least:
+        raise DataFormatError(f"{what} has {len(xyz)} vertices, expected at least {at_least}", dataset="argoverse2", path=path)
+    check_coordinates(xyz, what=what, rows=[f"{i} (vertex)" for i in range(len(xyz))], columns=("x", "y", "z"),
+                      dataset="argoverse2", path=path)
+    return xyz
+
+
+def _records(data: dict[str, Any], key: str, path: Path, required: bool = True) -> list[dict[str, Any]]:
+    """The records of one map layer (`{id: {"id": int, ...}}`), sorted by their integer id."""
+    if key not in data:
+        if required:
+            raise DataFormatError(f"map lacks {key!r}", dataset="argoverse2", path=path)
+        return []
+    layer = data[key]
+    if not isinstance(layer, dict) or not all(isinstance(v, dict) for v in layer.values()):
+        raise DataFormatError(f"{key} is a JSON {json_kind(layer)}, expected an object of records",
+                              dataset="argoverse2", path=path)
+    for k, record in layer.items():
+        if not isinstance(record.get("id"), int) or isinstance(record.get("id"), bool):
+            raise DataFormatError(f"{key} record {k[:40]!r} has no integer id", dataset="argoverse2", path=path)
+    return sorted(layer.values(), key=lambda r: int(r["id"]))
+
+
+@lru_cache(maxsize=8)
+def load_av2_map(path: Path) -> MapGeometry:
+    """A scenario's `log_map_archive_<id>.json` or a sensor log's `map/` folder as geometry.
+
+    Read with `read_json`; every polygon and boundary is checked (a list of at least 3 / 2
+    vertices, numeric, finite, within 1e6 m), so a broken map is one line naming the file
+    and the record. Lane centrelines are av2's midpoints of the two lane boundaries.
+    """
+    from av2.geometry.interpolate import NUM_CENTERLINE_INTERP_PTS, compute_midpoint_line
+
+    path = _map_file(path)
+    data = read_json(path, dataset="argoverse2", what="map JSON")
+    if not isinstance(data, dict):
+        raise DataFormatError(f"map JSON holds a JSON {json_kind(data)}, not an object", dataset="argoverse2", path=path)
+    # av2's DrivableArea repeats the first vertex at the end; kept, so geometry matches av2's.
+    areas = tuple(np.vstack([ring, ring[:1]])[:, :2] for ring in (
+        _points(r.get("area_boundary"), f"drivable area {r['id']}", path, 3) for r in _records(data, "drivable_areas", path)))
+    lanes = []
+    for r in _records(data, "lane_segments", path):
+        left = _points(r.get("left_lane_boundary"), f"lane segment {r['id']} left boundary", path, 2)
+        right = _points(r.get("right_lane_boundary"), f"lane segment {r['id']} right boundary", path, 2)
+        centre, _ = compute_midpoint_line(left_ln_boundary=left, right_ln_boundary=right,
+                                          num_interp_pts=NUM_CENTERLINE_INTERP_PTS)
+        lanes.append(np.asarray(centre, dtype=np.float64)[:, :2])
+    crossings = []
+    for r in _records(data, "pedestrian_crossings", path, required=False):
+        e1 = _points(r.get("edge1"), f"pedestrian crossing {r['id']} edge1", path, 2)
+        e2 = _points(r.get("edge2"), f"pedestrian crossing {r['id']} edge2", path, 2)
+        crossings.append(np.array([e1[0], e1[-1], e2[-1], e2[0], e1[0]])[:, :2])  # av2's PedestrianCrossing.polygon
+    return MapGeometry(drivable_areas=areas, lane_centerlines=tuple(lanes), crossings=tuple(crossings))

@@ -29,6 +29,9 @@ class DatasetSummary:
     history_steps: int
     future_steps: int
     has_map: bool
+    bad_neighbour_frames: int = 0
+    """Frames of unscored (neighbour) tracks whose coordinates, heading or size were
+    non-finite or beyond `bench.validate.MAX_ABS_COORD_M`: read as missing, counted here."""
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready mapping."""
@@ -40,6 +43,11 @@ class DatasetAdapter(abc.ABC):
 
     Subclasses set `name`, `splits` and `protocol`, and implement `scene_ids`,
     `iter_scene` and `load_map`.
+
+    Bad coordinates (NaN, infinity, beyond `MAX_ABS_COORD_M`): in a track the protocol scores
+    or conditions on (the predicted agent's history and future) they are an error naming the
+    file, the track and the row; in a neighbour track they make that frame missing, and
+    `iter_scene` reports how many frames it dropped with `note_bad_neighbour_frames`.
     """
 
     name: str = ""
@@ -100,9 +108,42 @@ class DatasetAdapter(abc.ABC):
             cache[ref] = rasterize_drivable(self.load_map(ref))
         return cache[ref]
 
+    def split_folder(self) -> Path:
+        """The folder the split's files lie in (named when the split has no samples)."""
+        return self.dataroot
+
+    def no_samples_hint(self) -> str:
+        """Why a split can come out empty, for the error that says so."""
+        return "no sample fits the protocol"
+
+    def no_samples_error(self) -> MissingDataError:
+        """The error for a split without a single sample: it names the dataset and the folder."""
+        return MissingDataError(f"split {self.split!r} has no samples ({self.no_samples_hint()})",
+                                dataset=self.name, path=self.split_folder())
+
+    def note_bad_neighbour_frames(self, scene_id: str, frames: int) -> None:
+        """Record that reading `scene_id` dropped `frames` neighbour frames with bad values.
+
+        Set, not added: reading a scene twice (eval after summary) counts its frames once.
+        """
+        counts: dict[str, int] = self.__dict__.setdefault("_bad_neighbour_frames", {})
+        counts[scene_id] = int(frames)
+
+    @property
+    def bad_neighbour_frames(self) -> int:
+        """Neighbour frames dropped for bad values over the scenes read so far."""
+        counts: dict[str, int] = self.__dict__.get("_bad_neighbour_frames", {})
+        return sum(counts.values())
+
     def __iter__(self) -> Iterator[Sample]:
+        """Every sample of the split; a split without one is an error naming the folder."""
+        empty = True
         for scene_id in self.scene_ids():
-            yield from self.iter_scene(scene_id)
+            for sample in self.iter_scene(scene_id):
+                empty = False
+                yield sample
+        if empty:
+            raise self.no_samples_error()
 
     def summary(self) -> DatasetSummary:
         """Counts over the whole split (streams every sample once)."""
@@ -115,6 +156,8 @@ class DatasetAdapter(abc.ABC):
                 samples += 1
                 agents.add((scene_id, sample.agent_id))
                 has_map = has_map or sample.map_ref is not None
+        if samples == 0:
+            raise self.no_samples_error()
         p = self.protocol
         return DatasetSummary(
             dataset=self.name,
@@ -127,4 +170,5 @@ class DatasetAdapter(abc.ABC):
             history_steps=p.history_steps,
             future_steps=p.future_steps,
             has_map=has_map,
+            bad_neighbour_frames=self.bad_neighbour_frames,
         )

@@ -15,8 +15,8 @@ fits. Split names are the nuScenes challenge's (scene lists from nuscenes-devkit
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Final
@@ -24,15 +24,89 @@ from typing import Any, Final
 import numpy as np
 
 from adapters.base import DatasetAdapter
+from adapters.readers import float_array, read_prediction_scenes, require_file
 from bench.errors import DataFormatError, MissingDataError
 from bench.kinematics import MOVING_DISPLACEMENT_M, finite_difference_state
 from bench.protocols import NUSCENES_CHALLENGE, Protocol
 from bench.safe_pickle import safe_load_pickle
 from bench.schema import MapGeometry, MapRef, Sample
+from bench.typing import NDArrayAny, NDArrayBool, NDArrayFloat
+from bench.validate import bad_coordinate_rows, check_coordinates
 
 NUSCENES_KEYFRAME_EVERY: Final = 5
 SKIP_FILES: Final = frozenset({"dataset_summary.pkl", "dataset_mapping.pkl"})
 CHALLENGE_SPLITS: Final = ("mini_train", "mini_val", "train", "train_val", "val")
+DEFAULT_SIZE_M: Final = (4.5, 2.0)
+VALUE_COLUMNS: Final = ("x", "y", "heading", "length", "width")
+
+
+@dataclass(frozen=True)
+class Track:
+    """One object of a scenario on the real (2 Hz) keyframes.
+
+    Attributes:
+        kind: ScenarioNet type (`VEHICLE`, `PEDESTRIAN`, ...).
+        category: the source dataset's category (`vehicle.car`).
+        values: (K, 5) [x, y, heading, length, width] per keyframe, metres / radians.
+        valid: (K,) keyframes the track is observed on with good values.
+        bad: (K,) keyframes marked observed whose values are non-finite or beyond 1e6.
+        steps: (K,) the keyframes' indices in the 10 Hz state arrays (the file's rows).
+        size_m: (2,) length, width: the largest finite values over the whole track.
+    """
+
+    kind: str
+    category: str
+    values: NDArrayFloat
+    valid: NDArrayBool
+    bad: NDArrayBool
+    steps: NDArrayAny
+    size_m: NDArrayFloat
+
+
+def _per_step(value: Any, n: int, what: str, path: Path) -> NDArrayFloat:
+    """A (T,) or (T, 1) state array (or one value for every step) as (T,) float64."""
+    arr = np.asarray(value) if not isinstance(value, np.ndarray) else value
+    shape: tuple[int | None | tuple[int, ...], ...] = (n,) if arr.ndim == 1 else (n, 1) if arr.ndim == 2 else ()
+    if arr.ndim == 0 or (arr.ndim == 1 and arr.shape[0] == 1):
+        return np.full(n, float(float_array(arr.reshape(-1), (1,), what=what, dataset="scenarionet", path=path)[0]))
+    return float_array(arr, shape, what=what, dataset="scenarionet", path=path).reshape(n)
+
+
+def read_track(track_id: str, track: Any, n_steps: int, path: Path) -> Track:
+    """One entry of a scenario's `tracks`, checked for container types and array shapes."""
+    def fail(problem: str) -> DataFormatError:
+        return DataFormatError(f"track {track_id}: {problem}", dataset="scenarionet", path=path)
+
+    if not isinstance(track, dict):
+        raise fail(f"is a {type(track).__name__}, expected a dict")
+    if not isinstance(track.get("type"), str):
+        raise fail("has no 'type' string")
+    state, meta = track.get("state"), track.get("metadata", {})
+    if not isinstance(state, dict):
+        raise fail(f"state is a {type(state).__name__}, expected a dict of arrays")
+    if not isinstance(meta, dict):
+        raise fail(f"metadata is a {type(meta).__name__}, expected a dict")
+    missing = [k for k in ("position", "heading", "valid") if k not in state]
+    if missing:
+        raise fail(f"state lacks {', '.join(missing)}")
+    position = float_array(state["position"], (n_steps, (2, 3)), what=f"track {track_id}: state.position",
+                           dataset="scenarionet", path=path)
+    heading = _per_step(state["heading"], n_steps, f"track {track_id}: state.heading", path)
+    valid_raw = np.asarray(state["valid"])
+    if valid_raw.dtype.kind not in "biuf" or valid_raw.reshape(-1).shape != (n_steps,):
+        raise fail(f"state.valid has {valid_raw.dtype} shape {valid_raw.shape}, expected ({n_steps},) booleans")
+    length = _per_step(state.get("length", DEFAULT_SIZE_M[0]), n_steps, f"track {track_id}: state.length", path)
+    width = _per_step(state.get("width", DEFAULT_SIZE_M[1]), n_steps, f"track {track_id}: state.width", path)
+    keys = np.arange(0, n_steps, NUSCENES_KEYFRAME_EVERY)
+    values = np.column_stack([position[keys, :2], heading[keys], length[keys], width[keys]])
+    observed = valid_raw.reshape(-1)[keys].astype(bool)
+    bad = observed & bad_coordinate_rows(values)
+    size = []
+    for series, default in ((length, DEFAULT_SIZE_M[0]), (width, DEFAULT_SIZE_M[1])):
+        finite = series[np.isfinite(series) & (np.abs(series) <= 1e6)]
+        size.append(float(finite.max()) if finite.size else default)
+    return Track(kind=track["type"], category=str(meta.get("type", track["type"])), values=values,
+                 valid=observed & ~bad, bad=bad, steps=keys, size_m=np.array(size))
 
 
 def challenge_scene_names(split: str) -> set[str]:
@@ -48,7 +122,14 @@ def challenge_scene_names(split: str) -> set[str]:
 
 
 class ScenarioNetAdapter(DatasetAdapter):
-    """ScenarioNet pickles; nuScenes-origin scenes under the nuScenes challenge protocol."""
+    """ScenarioNet pickles; nuScenes-origin scenes under the nuScenes challenge protocol.
+
+    Every moving vehicle observed on the whole window of a keyframe is predicted, so a bad
+    position, heading or size (non-finite or beyond 1e6) on a keyframe is an error when its
+    track would be predicted on a window holding that keyframe (a vehicle observed on every
+    keyframe of the window but the bad ones, unless its good end points show it is not
+    moving); anywhere else the keyframe is missing, and counted.
+    """
 
     name = "scenarionet"
     splits = ("all", *CHALLENGE_SPLITS)
@@ -56,20 +137,21 @@ class ScenarioNetAdapter(DatasetAdapter):
     def __init__(self, dataroot: Path | str, split: str | None = None, prediction_scenes: Path | str | None = None) -> None:
         super().__init__(dataroot, split)
         self._challenge: dict[str, list[str]] | None = None
+        self._challenge_path: Path | None = None
         if prediction_scenes is not None:
             path = Path(prediction_scenes)
-            if not path.is_file():
+            if not path.exists():
                 raise MissingDataError("prediction_scenes.json does not exist", dataset=self.name, path=path)
-            try:
-                data = json.loads(path.read_text())
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise DataFormatError(f"malformed JSON ({exc})", dataset=self.name, path=path) from None
-            if not isinstance(data, dict):
-                raise DataFormatError("expected a JSON object {scene_name: [instance_sample, ...]}", dataset=self.name, path=path)
-            self._challenge = data
+            self._challenge = read_prediction_scenes(path, dataset=self.name)
+            self._challenge_path = path
 
     def default_split(self) -> str:
         return "all"
+
+    def no_samples_hint(self) -> str:
+        if self._challenge is not None:
+            return "no instance of the prediction-scenes file is a moving vehicle with a full window here"
+        return "no moving vehicle is observed on a whole window"
 
     @property
     def protocol(self) -> Protocol:
@@ -98,10 +180,16 @@ class ScenarioNetAdapter(DatasetAdapter):
         return ids
 
     def _load(self, scenario_id: str) -> dict[str, Any]:
-        path = self._files[scenario_id]
+        """The scenario dict, with `metadata` and `tracks` of the right container types."""
+        path = require_file(self._files[scenario_id], dataset=self.name, what="scenario pickle")
         data = safe_load_pickle(path, dataset=self.name)
-        if not isinstance(data, dict) or not {"metadata", "tracks"} <= set(data):
-            raise DataFormatError("not a ScenarioNet scenario (needs 'metadata' and 'tracks')", dataset=self.name, path=path)
+        if not isinstance(data, dict):
+            raise DataFormatError(f"holds a {type(data).__name__}, not a ScenarioNet scenario dict", dataset=self.name, path=path)
+        for key in ("metadata", "tracks"):
+            if key not in data:
+                raise DataFormatError(f"not a ScenarioNet scenario (no {key!r})", dataset=self.name, path=path)
+            if not isinstance(data[key], dict):
+                raise DataFormatError(f"{key} is a {type(data[key]).__name__}, expected a dict", dataset=self.name, path=path)
         return data
 
     def iter_scene(self, scene_id: str) -> Iterator[Sample]:
@@ -112,45 +200,39 @@ class ScenarioNetAdapter(DatasetAdapter):
             raise DataFormatError(
                 f"scenario from {meta.get('dataset')!r}; only nuScenes-origin scenes have a protocol here", dataset=self.name, path=path
             )
+        if "ts" not in meta:
+            raise DataFormatError("metadata lacks 'ts'", dataset=self.name, path=path)
+        ts_all = float_array(meta["ts"], (None,), what="metadata.ts", dataset=self.name, path=path)
+        check_coordinates(ts_all[:, None], what="metadata.ts", columns=("ts",), dataset=self.name, path=path, limit=np.inf)
         p = self.protocol
         scene_name = str(meta.get("scenario_id", meta.get("id", scene_id)))
-        allowed = None
-        if self._challenge is not None:
-            allowed = {key.split("_")[0] for key in self._challenge.get(scene_name, [])}
-        try:
-            tracks = {
-                str(tid): (
-                    str(tr["type"]),
-                    str(tr.get("metadata", {}).get("type", tr["type"])),
-                    np.asarray(tr["state"]["position"], dtype=np.float64)[::NUSCENES_KEYFRAME_EVERY, :2],
-                    np.asarray(tr["state"]["heading"], dtype=np.float64).reshape(-1)[::NUSCENES_KEYFRAME_EVERY],
-                    np.asarray(tr["state"]["valid"]).astype(bool).reshape(-1)[::NUSCENES_KEYFRAME_EVERY],
-                    np.array([np.nanmax(np.asarray(tr["state"].get("length", [4.5]), dtype=np.float64)),
-                              np.nanmax(np.asarray(tr["state"].get("width", [2.0]), dtype=np.float64))]),
-                )
-                for tid, tr in sorted(data["tracks"].items())
-            }
-            ts = np.asarray(meta["ts"], dtype=np.float64)[::NUSCENES_KEYFRAME_EVERY]
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise DataFormatError(f"track arrays malformed ({type(exc).__name__}: {exc})", dataset=self.name, path=path) from None
+        tracks = {str(tid): read_track(str(tid), tr, ts_all.size, path) for tid, tr in sorted(data["tracks"].items(), key=lambda kv: str(kv[0]))}
+        allowed = self._allowed(scene_name, tracks, path)
+        ts = ts_all[::NUSCENES_KEYFRAME_EVERY]
+        self.note_bad_neighbour_frames(scene_id, sum(int(tr.bad.sum()) for tr in tracks.values()))
         h, t = p.history_steps, p.future_steps
         map_ref = MapRef("scenarionet", str(path), str(meta.get("map", "")))
-        ids = list(tracks)
+        sdc = str(meta.get("sdc_id", "ego"))
+        eligible = [a for a, tr in tracks.items() if tr.kind == "VEHICLE" and a != sdc and (allowed is None or a in allowed)]
+        # Positions and headings of the good keyframes (zero elsewhere, as for unobserved ones).
+        good = {o: np.where(tr.valid[:, None], tr.values[:, :3], 0.0) for o, tr in tracks.items()}
         for present in range(h - 1, ts.size - t):
             lo, hi = present - h + 1, present + t + 1
-            for aid in ids:
-                kind, category, xy, heading, valid, size = tracks[aid]
-                if kind != "VEHICLE" or aid == str(meta.get("sdc_id", "ego")):
+            for aid in eligible:
+                tr = tracks[aid]
+                xy, valid = good[aid][:, :2], tr.valid
+                moving = bool(valid[lo] and valid[hi - 1] and np.linalg.norm(xy[hi - 1] - xy[lo]) >= MOVING_DISPLACEMENT_M)
+                if not valid[lo:hi].all():
+                    self._refuse_if_scored(aid, tr, lo, hi, moving, path)
                     continue
-                if allowed is not None and aid not in allowed:
-                    continue
-                if not valid[lo:hi].all() or np.linalg.norm(xy[hi - 1] - xy[lo]) < MOVING_DISPLACEMENT_M:
+                if not moving:
                     continue
                 hist = xy[lo : present + 1]
-                state = finite_difference_state(hist, heading[lo : present + 1], valid[lo : present + 1], p.hz, p.stride_steps)
+                heading = good[aid][lo : present + 1, 2]
+                state = finite_difference_state(hist, heading, valid[lo : present + 1], p.hz, p.stride_steps)
                 vel = np.zeros_like(hist)
                 vel[1:] = np.diff(hist, axis=0) * p.hz
-                others = [o for o in ids if o != aid and tracks[o][4][lo : present + 1].any()]
+                others = [o for o in tracks if o != aid and tracks[o].valid[lo : present + 1].any()]
                 yield Sample(
                     dataset=self.name,
                     split=self.split,
@@ -160,10 +242,10 @@ class ScenarioNetAdapter(DatasetAdapter):
                     frame_id=str(present * NUSCENES_KEYFRAME_EVERY),
                     timestamp_s=float(ts[present]),
                     hz=p.hz,
-                    agent_category=category,
-                    agent_size_m=size,
+                    agent_category=tr.category,
+                    agent_size_m=tr.size_m,
                     history_xy=hist,
-                    history_heading=heading[lo : present + 1],
+                    history_heading=heading,
                     history_velocity=vel,
                     history_valid=valid[lo : present + 1],
                     future_xy=xy[present + 1 : hi],
@@ -172,24 +254,61 @@ class ScenarioNetAdapter(DatasetAdapter):
                     accel_mps2=state.accel_mps2,
                     yaw_rate_radps=state.yaw_rate_radps,
                     neighbour_ids=tuple(others),
-                    neighbour_categories=tuple(tracks[o][1] for o in others),
-                    neighbour_xy=np.stack([tracks[o][2][lo : present + 1] for o in others]) if others else np.zeros((0, h, 2)),
-                    neighbour_heading=np.stack([tracks[o][3][lo : present + 1] for o in others]) if others else np.zeros((0, h)),
-                    neighbour_valid=np.stack([tracks[o][4][lo : present + 1] for o in others]) if others else np.zeros((0, h), bool),
-                    neighbour_size_m=np.stack([tracks[o][5] for o in others]) if others else np.zeros((0, 2)),
+                    neighbour_categories=tuple(tracks[o].category for o in others),
+                    neighbour_xy=np.stack([good[o][lo : present + 1, :2] for o in others]) if others else np.zeros((0, h, 2)),
+                    neighbour_heading=np.stack([good[o][lo : present + 1, 2] for o in others]) if others else np.zeros((0, h)),
+                    neighbour_valid=np.stack([tracks[o].valid[lo : present + 1] for o in others]) if others else np.zeros((0, h), bool),
+                    neighbour_size_m=np.stack([tracks[o].size_m for o in others]) if others else np.zeros((0, 2)),
                     map_ref=map_ref,
                 )
 
+    def _allowed(self, scene_name: str, tracks: dict[str, Track], path: Path) -> set[str] | None:
+        """The instances the prediction-scenes file lists for this scene (None: every vehicle);
+        each must be a track of the scenario."""
+        if self._challenge is None:
+            return None
+        allowed = {key.split("_")[0] for key in self._challenge.get(scene_name, [])}
+        unknown = sorted(allowed - set(tracks))
+        if unknown:
+            raise DataFormatError(f"scene {scene_name!r}: instance {unknown[0]} is not a track of {path.name}",
+                                  dataset=self.name, path=self._challenge_path)
+        return allowed
+
+    def _refuse_if_scored(self, aid: str, track: Track, lo: int, hi: int, moving: bool, path: Path) -> None:
+        """A vehicle kept out of window [lo, hi) only by bad keyframes would have been predicted,
+        unless its good end points show it is not moving: its bad values are an error."""
+        window = slice(lo, hi)
+        if not (track.valid[window] | track.bad[window]).all() or not track.bad[window].any():
+            return
+        if track.valid[lo] and track.valid[hi - 1] and not moving:
+            return  # its good end points show it parked: not predicted here, whatever the bad keyframes
+        rows = np.flatnonzero(track.bad[window]) + lo
+        check_coordinates(track.values[rows], what=f"{track.kind} track {aid}",
+                          rows=[f"{track.steps[k]} (keyframe {k})" for k in rows], columns=VALUE_COLUMNS,
+                          dataset=self.name, path=path)
+
     def load_map(self, ref: MapRef) -> MapGeometry:
-        data = safe_load_pickle(ref.path, dataset=self.name)
+        """Lane polylines and polygons and crosswalks of the scenario's `map_features`."""
+        path = Path(ref.path)
+        data = safe_load_pickle(path, dataset=self.name)
         features = data.get("map_features", {}) if isinstance(data, dict) else {}
+        if not isinstance(features, dict):
+            raise DataFormatError(f"map_features is a {type(features).__name__}, expected a dict", dataset=self.name, path=path)
         lanes, areas, crossings = [], [], []
-        for _, feat in sorted(features.items()):
+        for fid, feat in sorted(features.items(), key=lambda kv: str(kv[0])):
+            if not isinstance(feat, dict):
+                raise DataFormatError(f"map feature {fid}: is a {type(feat).__name__}, expected a dict", dataset=self.name, path=path)
             kind = str(feat.get("type", ""))
             if kind.startswith("LANE") and "polyline" in feat:
-                lanes.append(np.asarray(feat["polyline"], dtype=np.float64)[:, :2])
+                lanes.append(self._polyline(feat["polyline"], f"map feature {fid}: polyline", path))
                 if "polygon" in feat:
-                    areas.append(np.asarray(feat["polygon"], dtype=np.float64)[:, :2])
+                    areas.append(self._polyline(feat["polygon"], f"map feature {fid}: polygon", path))
             elif kind == "CROSSWALK" and "polygon" in feat:
-                crossings.append(np.asarray(feat["polygon"], dtype=np.float64)[:, :2])
+                crossings.append(self._polyline(feat["polygon"], f"map feature {fid}: polygon", path))
         return MapGeometry(drivable_areas=tuple(areas), lane_centerlines=tuple(lanes), crossings=tuple(crossings))
+
+    def _polyline(self, value: Any, what: str, path: Path) -> NDArrayFloat:
+        """An (N, 2|3) map array as (N, 2) metres, checked numeric, finite and within range."""
+        xy = float_array(value, (None, (2, 3)), what=what, dataset=self.name, path=path)[:, :2]
+        check_coordinates(xy, what=what, dataset=self.name, path=path)
+        return xy

@@ -88,8 +88,9 @@ def _print_metrics(title: str, result: dict[str, Any], keys: Sequence[str],
                    no_dac: str = "not computed (no map; --dac on requires one)") -> None:
     """The provenance `keys`, then minADE / minFDE / MissRate per k and the DAC line."""
     print(title)
+    width = max(14, *(len(k) for k in keys))
     for key in keys:
-        print(f"  {key:<14} {result[key]}")
+        print(f"  {key:<{width}} {result[key]}")
     for k in (1, 5, 10):
         print(f"  k={k:<3} minADE {result[f'minADE_{k}']:.4f}  minFDE {result[f'minFDE_{k}']:.4f}  "
               f"MissRate_2m {result[f'MissRate_{k}_2']:.4f}")
@@ -141,6 +142,7 @@ def _print_mapping(mapping: dict[str, Any], as_json: bool, width: int = 14) -> N
     if as_json:
         print(dumps_strict(mapping))
         return
+    width = max(width, *(len(k) for k in mapping))
     for key, value in mapping.items():
         print(f"{key:<{width}} {value}")
 
@@ -203,7 +205,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.json:
         print(dumps_strict(out))
     else:
-        _print_metrics("trajset-bench eval", out, ("dataset", "split", "protocol", "method", "flavour", "samples", "wall_s"))
+        _print_metrics("trajset-bench eval", out, ("dataset", "split", "protocol", "method", "flavour", "samples", "bad_neighbour_frames", "wall_s"))
     return 0
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from bench.schema import MapGeometry
 from bench.typing import NDArrayAny, NDArrayBool, NDArrayFloat
+from bench.validate import MAX_ABS_COORD_M, require_finite
 
 SUBPIXEL_BITS: Final = 4  # cv2.fillPoly fixed-point precision: 1/16 px
 NUSCENES_MASK_RESOLUTION_M: Final = 0.1  # nuscenes-devkit's OffRoadRate mask: 10 px/m
@@ -126,8 +127,13 @@ def offroad_modes(trajectories_xy: NDArrayFloat, raster: DrivableRaster, rule: O
     drivable cells. `nuscenes_spline` (nuscenes-devkit OffRoadRate): the same test on the
     trajectory resampled to 200 points by `spline_resample` (one scipy call per trajectory:
     the reference flavour, not a hot path).
+
+    Raises `NonFiniteError` for a NaN, an infinity or a coordinate beyond `MAX_ABS_COORD_M`:
+    cast to a pixel index, such a point would land on an arbitrary cell and count as on- or
+    off-road at random.
     """
     traj = np.asarray(trajectories_xy, dtype=np.float64)
+    require_finite("trajectories", traj, limit=MAX_ABS_COORD_M)
     if rule == "points":
         return np.asarray(~raster.contains(traj).all(axis=-1), dtype=bool)
     flat = traj.reshape(-1, *traj.shape[-2:])

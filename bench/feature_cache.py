@@ -15,9 +15,8 @@ Layout of a cache folder (written into a temporary sibling, then renamed):
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Iterable
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any, BinaryIO, Final
 
@@ -26,10 +25,12 @@ import numpy as np
 from bench.atomic import atomic_dir
 from bench.drivable import DrivableRaster, offroad_labels
 from bench.errors import DataFormatError, MissingDataError, MissingMapError
+from bench.jsonio import JsonType, check_fields, read_json_list, read_json_object
 from bench.raster import RasterConfig, Rasterizer
 from bench.schema import MapRef, Sample
 from bench.trajsets import TrajectorySet
 from bench.typing import NDArrayAny
+from bench.validate import dumps_strict
 
 CACHE_FORMAT: Final = 1
 
@@ -84,28 +85,71 @@ def build_feature_cache(
         c = rasterizer.config
         meta = {"format": CACHE_FORMAT, "count": len(keys), "raster": asdict(c), "future_steps": future_steps,
                 "set": None if trajectory_set is None else trajectory_set.metadata(), **(provenance or {})}
-        (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
-        (tmp / "keys.json").write_text(json.dumps(keys))
-        (tmp / "map_refs.json").write_text(json.dumps(map_refs))
+        (tmp / "meta.json").write_text(dumps_strict(meta, indent=1))
+        (tmp / "keys.json").write_text(dumps_strict(keys))
+        (tmp / "map_refs.json").write_text(dumps_strict(map_refs))
     return len(keys)
 
 
+# What meta.json records (`build_feature_cache`), with JSON types.
+CACHE_META: Final[dict[str, JsonType]] = {"count": int, "raster": dict, "future_steps": int, "set": (dict, type(None))}
+RASTER_META: Final[dict[str, JsonType]] = {"height_px": int, "width_px": int}
+MAP_REF_FIELDS: Final[dict[str, JsonType]] = {f.name: str for f in fields(MapRef)}
+
+
+def read_cache_meta(folder: Path) -> tuple[dict[str, Any], RasterConfig]:
+    """The checked meta.json of the cache in `folder` and its raster config.
+
+    Raises `MissingDataError` without one, `DataFormatError` naming meta.json when it is
+    truncated, of another format, or lacks a key or has one of the wrong type.
+    """
+    path = Path(folder) / "meta.json"
+    if not path.exists():
+        raise MissingDataError("not a feature cache: meta.json is missing (build the cache first)", path=path)
+    what = "feature-cache metadata"
+    meta = read_json_object(path, {"format": int}, what=what)
+    if meta["format"] != CACHE_FORMAT:
+        raise DataFormatError(f"cache format {meta['format']!r}, expected {CACHE_FORMAT}; rebuild it", path=path)
+    check_fields(meta, CACHE_META, what=what, path=path)
+    check_fields(meta["raster"], RASTER_META, what=f"{what} raster", path=path)
+    if meta["set"] is not None:
+        check_fields(meta["set"], {"size": int}, what=f"{what} set", path=path)
+    sizes = [("count", meta["count"], 0), ("future_steps", meta["future_steps"], 1),
+             ("raster height_px", meta["raster"]["height_px"], 1), ("raster width_px", meta["raster"]["width_px"], 1)]
+    if meta["set"] is not None:
+        sizes.append(("set size", meta["set"]["size"], 1))
+    for name, value, low in sizes:
+        if value < low:
+            raise DataFormatError(f"{what}: {name} is {value}, expected at least {low}", path=path)
+    try:
+        raster = RasterConfig(**meta["raster"])
+    except (TypeError, ValueError) as exc:
+        raise DataFormatError(f"{what}: bad raster config ({exc})", path=path) from None
+    return meta, raster
+
+
+def _map_ref(entry: dict[str, Any] | None, index: int, path: Path) -> MapRef | None:
+    if entry is None:
+        return None
+    what = f"map reference {index}"
+    check_fields(entry, MAP_REF_FIELDS, what=what, path=path)
+    extra = sorted(set(entry) - set(MAP_REF_FIELDS))
+    if extra:
+        raise DataFormatError(f"{what} has unknown keys {extra}", path=path)
+    return MapRef(**entry)
+
+
 class FeatureCache:
-    """Read-only, memory-mapped view of a cache folder (see the module docstring)."""
+    """Read-only, memory-mapped view of a cache folder (see the module docstring).
+
+    Every file is checked on opening: meta.json's keys and types, each array's byte size
+    against the recorded shape, keys.json and map_refs.json against the sample count, so a
+    truncated or foreign cache fails naming the file rather than as garbage or a traceback.
+    """
 
     def __init__(self, folder: Path | str) -> None:
         self.folder = Path(folder)
-        meta_path = self.folder / "meta.json"
-        if not meta_path.is_file():
-            raise MissingDataError("not a feature cache (no meta.json); build it first", path=self.folder)
-        try:
-            self.meta: dict[str, Any] = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise DataFormatError(f"malformed meta.json ({exc})", path=meta_path) from None
-        if self.meta.get("format") != CACHE_FORMAT:
-            raise DataFormatError(f"cache format {self.meta.get('format')!r}, expected {CACHE_FORMAT}; rebuild it",
-                                  path=self.folder)
-        self.raster_config = RasterConfig(**self.meta["raster"])
+        self.meta, self.raster_config = read_cache_meta(self.folder)
         n, t, c = self.meta["count"], self.meta["future_steps"], self.raster_config
         self.rasters = self._map("rasters.u8", np.uint8, (n, c.height_px, c.width_px, 3))
         self.states = self._map("states.f32", np.float32, (n, 3))
@@ -114,9 +158,10 @@ class FeatureCache:
         self.poses = self._map("poses.f64", np.float64, (n, 3))
         k = None if self.meta["set"] is None else self.meta["set"]["size"]
         self.onroad = None if k is None else self._map("onroad.u8", np.uint8, (n, k))
-        self.keys: list[str] = json.loads((self.folder / "keys.json").read_text())
-        self.map_refs: list[MapRef | None] = [None if r is None else MapRef(**r)
-                                              for r in json.loads((self.folder / "map_refs.json").read_text())]
+        self.keys: list[str] = read_json_list(self.folder / "keys.json", str, what="feature-cache sample keys", length=n)
+        refs_path = self.folder / "map_refs.json"
+        refs = read_json_list(refs_path, (dict, type(None)), what="feature-cache map references", length=n)
+        self.map_refs: list[MapRef | None] = [_map_ref(r, i, refs_path) for i, r in enumerate(refs)]
 
     def _map(self, name: str, dtype: Any, shape: tuple[int, ...]) -> NDArrayAny:
         path = self.folder / name

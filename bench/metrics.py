@@ -13,6 +13,14 @@ Named flavours (README, "Metric definitions"):
 - `argoverse1`: the mode with the lowest FDE among the top-k is selected; minADE_k is *its*
   ADE, minFDE_k its FDE; a miss is minFDE_k > 2 m.
 - `av2`: per-mode ADE and FDE minimised independently; a miss is minFDE_k > 2 m.
+
+Inputs are checked before anything is computed, so that no bad number ever becomes a score
+(README, "Reliability"): predictions (where `mode_valid`, padded modes may hold anything),
+ground truth (where `gt_valid`, unobserved frames may hold anything) and probabilities must
+be finite, and coordinates within `MAX_ABS_COORD_M`; otherwise `NonFiniteError` (a
+`BenchError`, exit 2 in the CLI) names the input and the first bad index. Every sample
+needs at least one valid mode and one observed ground-truth frame, or it has no score.
+Each check is one vectorised pass over the array.
 """
 
 from __future__ import annotations
@@ -23,8 +31,9 @@ from typing import Final, Literal
 
 import numpy as np
 
-from bench.errors import UnknownNameError
+from bench.errors import DataFormatError, MissingDataError, UnknownNameError
 from bench.typing import NDArrayBool, NDArrayFloat, NDArrayInt
+from bench.validate import MAX_ABS_COORD_M, require_finite
 
 
 @dataclass(frozen=True)
@@ -65,13 +74,44 @@ def get_flavour(name: str) -> MetricFlavour:
         raise UnknownNameError(f"unknown metric flavour {name!r}; known: {', '.join(FLAVOURS)}") from None
 
 
-def rank_modes(probabilities: NDArrayFloat, mode_valid: NDArrayBool | None = None) -> NDArrayInt:
-    """(B, K) rank of each mode (0 = most likely), stable among ties; invalid modes last."""
-    probs = np.where(mode_valid, probabilities, -np.inf) if mode_valid is not None else probabilities
-    order = np.argsort(-probs, axis=1, kind="stable")
+def _mode_mask(mode_valid: NDArrayBool | None, shape: tuple[int, ...]) -> NDArrayBool | None:
+    """`mode_valid` as a (B, K) bool array, checked against `shape`; every sample needs a mode."""
+    if mode_valid is None:
+        return None
+    valid = np.asarray(mode_valid, dtype=bool)
+    if valid.shape != shape:
+        raise ValueError(f"expected mode_valid {shape}, got {valid.shape}")
+    if valid.size and not valid.any(1).all():
+        b = int(np.argmin(valid.any(1)))
+        raise ValueError(f"sample {b} has no valid mode, so it has no score")
+    return valid
+
+
+def _check_probabilities(probabilities: NDArrayFloat, mode_valid: NDArrayBool | None) -> NDArrayFloat:
+    """(B, K) float64 probabilities, finite where the mode is valid (NaN would rank anywhere)."""
+    probs = np.asarray(probabilities, dtype=np.float64)
+    if probs.ndim != 2:
+        raise ValueError(f"expected probabilities (B, K), got {probs.shape}")
+    require_finite("probabilities", probs, mode_valid)
+    return probs
+
+
+def _rank(probs: NDArrayFloat, mode_valid: NDArrayBool | None) -> NDArrayInt:
+    """`rank_modes` on checked inputs."""
+    ranked = np.where(mode_valid, probs, -np.inf) if mode_valid is not None else probs
+    order = np.argsort(-ranked, axis=1, kind="stable")
     ranks = np.empty_like(order)
-    np.put_along_axis(ranks, order, np.arange(order.shape[1])[None, :].repeat(order.shape[0], 0), axis=1)
+    np.put_along_axis(ranks, order, np.broadcast_to(np.arange(order.shape[1]), order.shape), axis=1)
     return ranks.astype(np.int64)
+
+
+def rank_modes(probabilities: NDArrayFloat, mode_valid: NDArrayBool | None = None) -> NDArrayInt:
+    """(B, K) rank of each mode (0 = most likely), stable among ties; invalid modes last.
+
+    Raises `NonFiniteError` when a valid mode's probability is NaN or infinite."""
+    probs = np.asarray(probabilities, dtype=np.float64)
+    valid = _mode_mask(mode_valid, probs.shape)
+    return _rank(_check_probabilities(probs, valid), valid)
 
 
 @dataclass(frozen=True)
@@ -83,25 +123,51 @@ class ModeErrors:
     max_error: NDArrayFloat
 
 
-def mode_errors(
-    trajectories: NDArrayFloat, ground_truth: NDArrayFloat, gt_valid: NDArrayBool | None = None
-) -> ModeErrors:
-    """Per-mode ADE, FDE and max pointwise error.
-
-    Args:
-        trajectories: (B, K, T, 2) predictions.
-        ground_truth: (B, T, 2) ground truth.
-        gt_valid: (B, T) observed ground-truth frames (default: all); ADE averages over them,
-            FDE uses the last one.
-    """
+def _check_displacement_inputs(
+    trajectories: NDArrayFloat,
+    ground_truth: NDArrayFloat,
+    gt_valid: NDArrayBool | None,
+    mode_valid: NDArrayBool | None,
+) -> tuple[NDArrayFloat, NDArrayFloat, NDArrayBool | None]:
+    """Float64 predictions and ground truth and the bool `gt_valid`, after the shape checks and
+    the finiteness checks of the module docstring (one `np.isfinite` pass over each array)."""
     pred = np.asarray(trajectories, dtype=np.float64)
     gt = np.asarray(ground_truth, dtype=np.float64)
-    if pred.ndim != 4 or gt.ndim != 3 or pred.shape[0] != gt.shape[0] or pred.shape[2:] != gt.shape[1:]:
+    if pred.ndim != 4 or gt.ndim != 3 or pred.shape[0] != gt.shape[0] or pred.shape[2:] != gt.shape[1:] or pred.shape[-1] != 2:
         raise ValueError(f"expected trajectories (B, K, T, 2) and ground truth (B, T, 2), got {pred.shape} and {gt.shape}")
+    if pred.shape[1] == 0 or pred.shape[2] == 0:
+        raise ValueError(f"expected at least one mode and one future frame, got trajectories {pred.shape}")
+    if mode_valid is not None and np.shape(mode_valid) != pred.shape[:2]:
+        raise ValueError(f"expected mode_valid {pred.shape[:2]}, got {np.shape(mode_valid)}")
+    valid: NDArrayBool | None = None
+    if gt_valid is not None:
+        valid = np.asarray(gt_valid, dtype=bool)
+        if valid.shape != gt.shape[:2]:
+            raise ValueError(f"expected gt_valid {gt.shape[:2]}, got {valid.shape}")
+        if valid.size and not valid.any(1).all():
+            b = int(np.argmin(valid.any(1)))
+            raise DataFormatError(f"ground truth of sample {b} has no observed frame, so it has no score")
+    _require_coordinates("trajectories", pred, mode_valid)
+    _require_coordinates("ground_truth", gt, valid)
+    return pred, gt, valid
+
+
+def _require_coordinates(name: str, a: NDArrayFloat, mask: NDArrayBool | None) -> None:
+    """`require_finite(name, a, mask, limit=MAX_ABS_COORD_M)`, with a fast path for the
+    usual clean array: `|a| <= limit` is one pass and False for NaN and infinities."""
+    with np.errstate(invalid="ignore"):
+        ok = np.abs(a) <= MAX_ABS_COORD_M
+    if mask is not None:
+        ok |= ~mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim))
+    if not ok.all():
+        require_finite(name, a, mask, limit=MAX_ABS_COORD_M)  # raises, naming the first bad index
+
+
+def _mode_errors(pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None) -> ModeErrors:
+    """`mode_errors` on checked inputs."""
     dist = np.linalg.norm(pred - gt[:, None], axis=-1)  # (B, K, T)
-    if gt_valid is None:
+    if valid is None:
         return ModeErrors(dist.mean(-1), dist[..., -1], dist.max(-1))
-    valid = np.asarray(gt_valid, dtype=bool)
     count = np.maximum(valid.sum(-1), 1)[:, None]
     ade = np.where(valid[:, None], dist, 0.0).sum(-1) / count
     last = (valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1))[:, None, None]
@@ -110,15 +176,33 @@ def mode_errors(
     return ModeErrors(ade, fde, max_error)
 
 
-def per_sample_metrics(
-    errors: ModeErrors,
-    probabilities: NDArrayFloat,
-    k: int,
-    flavour: MetricFlavour,
-    mode_valid: NDArrayBool | None = None,
+def mode_errors(
+    trajectories: NDArrayFloat, ground_truth: NDArrayFloat, gt_valid: NDArrayBool | None = None
+) -> ModeErrors:
+    """Per-mode ADE, FDE and max pointwise error.
+
+    Args:
+        trajectories: (B, K, T, 2) predictions, every mode finite.
+        ground_truth: (B, T, 2) ground truth, finite where `gt_valid`.
+        gt_valid: (B, T) observed ground-truth frames (default: all; at least one per
+            sample); ADE averages over them, FDE uses the last one.
+
+    Raises:
+        NonFiniteError: a NaN, an infinity or a coordinate beyond `MAX_ABS_COORD_M`.
+    """
+    return _mode_errors(*_check_displacement_inputs(trajectories, ground_truth, gt_valid, None))
+
+
+def _check_k(k: int) -> None:
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+
+
+def _metrics_at_k(
+    errors: ModeErrors, ranks: NDArrayInt, k: int, flavour: MetricFlavour, mode_valid: NDArrayBool | None
 ) -> dict[str, NDArrayFloat]:
-    """(B,) minADE_k, minFDE_k and miss indicator for each sample."""
-    ranks = rank_modes(probabilities, mode_valid)
+    """`per_sample_metrics` on checked inputs and precomputed ranks."""
+    _check_k(k)
     in_top = ranks < k
     if mode_valid is not None:
         in_top &= mode_valid
@@ -138,6 +222,22 @@ def per_sample_metrics(
     return {"minADE": min_ade, "minFDE": min_fde, "miss": miss.astype(np.float64)}
 
 
+def per_sample_metrics(
+    errors: ModeErrors,
+    probabilities: NDArrayFloat,
+    k: int,
+    flavour: MetricFlavour,
+    mode_valid: NDArrayBool | None = None,
+) -> dict[str, NDArrayFloat]:
+    """(B,) minADE_k, minFDE_k and miss indicator for each sample (`errors` from
+    `mode_errors`; probabilities and errors must be finite where the mode is valid)."""
+    probs = np.asarray(probabilities, dtype=np.float64)
+    valid = _mode_mask(mode_valid, probs.shape)
+    for name in ("ade", "fde", "max_error"):
+        require_finite(f"errors.{name}", getattr(errors, name), valid)
+    return _metrics_at_k(errors, _rank(_check_probabilities(probs, valid), valid), k, flavour, valid)
+
+
 def per_sample_displacement(
     trajectories: NDArrayFloat,
     probabilities: NDArrayFloat,
@@ -151,13 +251,19 @@ def per_sample_displacement(
     """(B,) `minADE_k`, `minFDE_k` and `MissRate_k_d` (0/1) per sample; see
     `displacement_metrics` for the arguments."""
     fl = get_flavour(flavour) if isinstance(flavour, str) else flavour
-    errors = mode_errors(trajectories, ground_truth, gt_valid)
+    for k in ks:
+        _check_k(k)
+    probs = np.asarray(probabilities, dtype=np.float64)
+    valid = _mode_mask(mode_valid, probs.shape)
+    errors = _mode_errors(*_check_displacement_inputs(trajectories, ground_truth, gt_valid, valid))
+    if probs.shape != errors.ade.shape:
+        raise ValueError(f"expected probabilities {errors.ade.shape}, got {probs.shape}")
+    ranks = _rank(_check_probabilities(probs, valid), valid)  # once for every k
     d = fl.miss_threshold_m
     d_name = str(int(d)) if float(d).is_integer() else str(d)
-    probs = np.asarray(probabilities, dtype=np.float64)
     out: dict[str, NDArrayFloat] = {}
     for k in ks:
-        per = per_sample_metrics(errors, probs, k, fl, mode_valid)
+        per = _metrics_at_k(errors, ranks, k, fl, valid)
         out[f"minADE_{k}"] = per["minADE"]
         out[f"minFDE_{k}"] = per["minFDE"]
         out[f"MissRate_{k}_{d_name}"] = per["miss"]
@@ -188,7 +294,12 @@ def displacement_metrics(
     Returns:
         `minADE_k`, `minFDE_k`, `MissRate_k_d` (d in whole metres when integral) per k, and
         `samples`.
+
+    Raises:
+        NonFiniteError: a non-finite input (see the module docstring).
+        MissingDataError: an empty batch (a mean over no samples is not a score).
     """
+    _require_samples(np.asarray(ground_truth).shape[0])
     per = per_sample_displacement(
         trajectories, probabilities, ground_truth, ks=ks, flavour=flavour, gt_valid=gt_valid, mode_valid=mode_valid
     )
@@ -197,28 +308,69 @@ def displacement_metrics(
     return out
 
 
+def _require_samples(n: int) -> None:
+    if n == 0:
+        raise MissingDataError("no samples to score: a mean over none is not a number")
+
+
+def _offroad(offroad: NDArrayBool, shape: tuple[int, ...]) -> NDArrayBool:
+    """`offroad` as a (B, K) bool array of `shape`; a float array (NaN would read as True) is refused."""
+    a = np.asarray(offroad)
+    if a.dtype != np.bool_:
+        raise ValueError(f"offroad must be a bool array, got {a.dtype}")
+    if a.shape != shape:
+        raise ValueError(f"expected offroad {shape} like the probabilities, got {a.shape}")
+    return a
+
+
 def per_sample_dac(
     offroad: NDArrayBool, probabilities: NDArrayFloat, k: int, mode_valid: NDArrayBool | None = None
 ) -> NDArrayFloat:
     """(B,) drivable-area compliance over the top-k modes: (n - n_offroad) / n with
-    n = min(k, #modes) (Argoverse / the paper). `offroad` is (B, K)."""
-    ranks = rank_modes(probabilities, mode_valid)
-    in_top = ranks < k
-    if mode_valid is not None:
-        in_top &= mode_valid
+    n = min(k, #modes) (Argoverse / the paper). `offroad` is (B, K) bool; every sample
+    needs a valid mode, and probabilities must be finite where the mode is valid."""
+    _check_k(k)
+    probs = np.asarray(probabilities, dtype=np.float64)
+    valid = _mode_mask(mode_valid, probs.shape)
+    off = _offroad(offroad, probs.shape)
+    in_top = _rank(_check_probabilities(probs, valid), valid) < k
+    if valid is not None:
+        in_top &= valid
     n = in_top.sum(1)
-    on = (in_top & ~np.asarray(offroad, dtype=bool)).sum(1)
+    on = (in_top & ~off).sum(1)
     return np.asarray(on / np.maximum(n, 1), dtype=np.float64)
 
 
 def drivable_area_compliance(
     offroad: NDArrayBool, probabilities: NDArrayFloat, k: int, mode_valid: NDArrayBool | None = None
 ) -> float:
-    """DAC over the top-k modes, `per_sample_dac` averaged over samples."""
+    """DAC over the top-k modes, `per_sample_dac` averaged over samples (at least one)."""
+    _require_samples(np.asarray(probabilities).shape[0])
     return float(np.mean(per_sample_dac(offroad, probabilities, k, mode_valid)))
 
 
-def dac_by_rank(offroad: NDArrayBool, probabilities: NDArrayFloat, max_rank: int) -> NDArrayFloat:
-    """(max_rank,) DAC of the i-th most likely mode, i = 1..max_rank (the paper's Fig. 6)."""
-    ranks = rank_modes(probabilities)
-    return np.array([1.0 - float(offroad[ranks == i].mean()) if (ranks == i).any() else np.nan for i in range(max_rank)])
+def dac_by_rank(
+    offroad: NDArrayBool, probabilities: NDArrayFloat, max_rank: int, mode_valid: NDArrayBool | None = None
+) -> NDArrayFloat:
+    """(R,) DAC of the i-th most likely mode, i = 1..R (the paper's Fig. 6).
+
+    The DAC of rank i is the on-road fraction of the rank-i modes over the samples that have
+    an i-th valid mode. A rank that no sample has (beyond K, or beyond every sample's valid
+    modes, or any rank of an empty batch) has no DAC, and is left out rather than given NaN:
+    R = min(max_rank, most valid modes of any sample), so the result never holds a NaN and
+    entry i (from 0) is always the DAC of rank i + 1. `eval --run` writes it to JSON as
+    `DAC_by_rank`, one entry per rank that has modes.
+    """
+    if max_rank < 0:
+        raise ValueError(f"max_rank must be >= 0, got {max_rank}")
+    probs = np.asarray(probabilities, dtype=np.float64)
+    valid = _mode_mask(mode_valid, probs.shape)
+    off = _offroad(offroad, probs.shape)
+    ranks = _rank(_check_probabilities(probs, valid), valid)
+    order = np.argsort(ranks, axis=1)  # column i: the mode of rank i
+    off_by_rank = np.take_along_axis(off, order, axis=1)
+    valid_by_rank = np.ones_like(off_by_rank) if valid is None else np.take_along_axis(valid, order, axis=1)
+    count = valid_by_rank.sum(0)  # non-increasing in i: invalid modes rank last
+    on = (valid_by_rank & ~off_by_rank).sum(0)
+    r = min(max_rank, int(np.count_nonzero(count)))
+    return np.asarray(on[:r] / count[:r], dtype=np.float64)

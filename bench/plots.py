@@ -3,16 +3,23 @@ epoch and DAC by mode rank (the paper's off-road figure), written next to the me
 
 from __future__ import annotations
 
-import json
+import math
 from pathlib import Path
 from typing import Any
 
 from bench.atomic import atomic_path
 
+LOSS_KEYS = ("loss", "ce", "offroad", "smooth_l1")
 
-def plot_run(run_dir: Path, metrics: dict[str, Any]) -> list[Path]:
-    """Write `plots/loss.png` (from log.jsonl) and `plots/dac_by_rank_<split>.png` (when DAC
-    was measured); returns the files written."""
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def plot_run(run_dir: Path, metrics: dict[str, Any], log: list[dict[str, Any]]) -> list[Path]:
+    """Write `plots/loss.png` (from the epoch records of log.jsonl, read and checked by
+    `bench.training.read_training_log`; values that are missing or not finite are left out)
+    and `plots/dac_by_rank_<split>.png` (when DAC was measured); returns the files written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -20,12 +27,11 @@ def plot_run(run_dir: Path, metrics: dict[str, Any]) -> list[Path]:
 
     out_dir = Path(run_dir) / "plots"
     written: list[Path] = []
-    log_path = Path(run_dir) / "log.jsonl"
-    if log_path.is_file():
-        log = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
+    if log:
         fig, ax = plt.subplots(figsize=(5, 3.2))
-        for key in sorted({k for r in log for k in r} & {"loss", "ce", "offroad", "smooth_l1"}):
-            ax.plot([r["epoch"] + 1 for r in log if key in r], [r[key] for r in log if key in r], marker="o", label=key)
+        for key in sorted({k for r in log for k in r} & set(LOSS_KEYS)):
+            points = [(r["epoch"] + 1, r[key]) for r in log if _finite(r.get(key))]
+            ax.plot([e for e, _ in points], [v for _, v in points], marker="o", label=key)
         from matplotlib.ticker import MaxNLocator
 
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))

@@ -5,18 +5,147 @@ momentum 0.9 and weight decay 5e-4 (the paper names no optimizer; a co-author's 
 recipe), ResNet-50 at 0.25 m/px 400 x 400. CPU configs shrink the image, backbone and
 hidden layer so the embedded default trains in seconds; they use Adam, which converges in
 few epochs, and say so.
+
+Every field is checked when a config is built (`TrainConfig.__post_init__`), from its
+annotation alone: a `Literal` field must be one of its names (the names of a registry:
+`bench.registry.LEARNED`, `DATASETS`, `bench.raster.RASTER_PRESETS`), an `int` field an
+integer (not a bool, not 3.0), a `float` field a finite number, and an `Annotated[...,
+Bounds(...)]` field must lie in its interval. So a bad config file or option fails in one
+line before any data is read or cached.
 """
 
 from __future__ import annotations
 
-import json
+import math
+import types
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
+from functools import cache
 from pathlib import Path
-from typing import Any, Final
+from typing import Annotated, Any, Final, Literal, Union, get_args, get_origin, get_type_hints
 
 from bench.errors import DataFormatError, MissingDataError, UnknownNameError
+from bench.jsonio import read_json_object
+from bench.raster import RASTER_PRESETS
+from bench.registry import DATASETS, LEARNED
+from bench.validate import dumps_strict
 
-CE_WEIGHTINGS: Final = ("none", "wce_max", "wce_mean", "avoid_nearby")
+MethodName = Literal["covernet", "multipath", "mtp"]
+DatasetName = Literal["nuscenes", "argoverse1", "argoverse2", "scenarionet"]
+RasterPreset = Literal["paper", "paper_narrow", "devkit", "cpu", "tiny"]
+BackboneName = Literal["small_cnn", "resnet18", "resnet34", "resnet50"]
+SetMethod = Literal["greedy", "kmeans"]
+OptimizerName = Literal["sgd", "adam"]
+OffroadReduction = Literal["sum", "mean"]
+CeWeighting = Literal["none", "wce_max", "wce_mean", "avoid_nearby"]
+
+CE_WEIGHTINGS: Final = get_args(CeWeighting)
+# Learned methods whose head needs no trajectory set (`Head.needs_set` False); their set
+# fields are ignored. A test holds this equal to the heads' own flags.
+METHODS_WITHOUT_SET: Final = frozenset({"mtp"})
+BACKBONES: Final = get_args(BackboneName)
+MAX_SEED: Final = 2**32 - 1  # numpy and torch generators are seeded with seed * small primes
+
+
+def _same_names(choice: Any, registry: Mapping[str, Any], where: str) -> None:
+    """The `Literal` a field is typed with must list exactly the registry's names, so the
+    names an error message offers are the ones the suite can run."""
+    if set(get_args(choice)) != set(registry):
+        raise RuntimeError(f"train_config: {sorted(get_args(choice))} differ from {where} {sorted(registry)}")
+
+
+_same_names(MethodName, LEARNED, "bench.registry.LEARNED")
+_same_names(DatasetName, DATASETS, "bench.registry.DATASETS")
+_same_names(RasterPreset, RASTER_PRESETS, "bench.raster.RASTER_PRESETS")
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The interval a numeric field must lie in: `low` <= value <= `high`, with `<` on an
+    open end; None means unbounded on that side."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def contains(self, value: float) -> bool:
+        """Whether `value` lies in the interval."""
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        return not (self.high is not None and (value >= self.high if self.high_open else value > self.high))
+
+    def describe(self) -> str:
+        """`> 0`, `>= 1`, `in (0, 1]`."""
+        low = None if self.low is None else f"{self.low:g}"
+        high = None if self.high is None else f"{self.high:g}"
+        if low is not None and high is not None:
+            return f"in {'(' if self.low_open else '['}{low}, {high}{')' if self.high_open else ']'}"
+        if low is not None:
+            return f"{'>' if self.low_open else '>='} {low}"
+        return f"{'<' if self.high_open else '<='} {high}"
+
+
+POSITIVE: Final = Bounds(0.0, low_open=True)
+NON_NEGATIVE: Final = Bounds(0.0)
+AT_LEAST_ONE: Final = Bounds(1.0)
+
+
+class ConfigFieldError(ValueError):
+    """A config field with a value its annotation rules out; `field` names it."""
+
+    def __init__(self, field: str, problem: str) -> None:
+        self.field = field
+        self.problem = problem
+        super().__init__(f"{field}: {problem}")
+
+
+_TYPE_WORDS: Final[dict[type, str]] = {bool: "true or false", int: "an integer", float: "a finite number",
+                                      str: "a string"}
+
+
+def _unwrap(hint: Any) -> tuple[Any, Bounds | None, bool]:
+    """(the bare type, its bounds, whether None is allowed) of an annotation."""
+    bounds = None
+    if get_origin(hint) is Annotated:
+        hint, *extras = get_args(hint)
+        bounds = next((e for e in extras if isinstance(e, Bounds)), None)
+    optional = False
+    if get_origin(hint) in (Union, types.UnionType):
+        args = [a for a in get_args(hint) if a is not type(None)]
+        optional = len(args) < len(get_args(hint))
+        if len(args) != 1:
+            raise TypeError(f"train_config: unsupported annotation {hint!r}")
+        hint = args[0]
+    return hint, bounds, optional
+
+
+def field_problem(value: Any, hint: Any) -> str | None:
+    """Why `value` does not fit the annotation `hint`, or None when it does."""
+    base, bounds, optional = _unwrap(hint)
+    if value is None:
+        return None if optional else "must be given (null is not allowed here)"
+    if get_origin(base) is Literal:
+        names = get_args(base)
+        if isinstance(value, str) and value in names:
+            return None
+        return f"must be one of {', '.join(map(str, names))}; got {value!r}"
+    word = _TYPE_WORDS.get(base)
+    if word is None:
+        raise TypeError(f"train_config: unsupported annotation {hint!r}")
+    if base is bool:
+        ok = isinstance(value, bool)
+    elif base is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif base is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    else:
+        ok = isinstance(value, base)
+    if not ok:
+        return f"must be {word}{' or null' if optional else ''}; got {value!r}"
+    if bounds is not None and not bounds.contains(value):
+        return f"must be {bounds.describe()}; got {value!r}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -28,7 +157,7 @@ class TrainConfig:
         method: learned-method registry key (`covernet`, `multipath`, `mtp`).
         dataset, train_split, val_split: data (splits default to the dataset's train / val).
         train_fraction: nested seeded subset of the training samples (the pretraining figure).
-        raster: raster preset (`paper`, `paper_narrow`, `cpu`, `devkit`).
+        raster: raster preset (`paper`, `paper_narrow`, `devkit`, `cpu`, `tiny`).
         set_epsilon_m / set_size / set_method / set_max_samples / set_file: the trajectory
             set, built from the training futures unless `set_file` names one.
         backbone, hidden, backbone_weights: the trunk (methods.trunk.TrunkConfig).
@@ -44,66 +173,105 @@ class TrainConfig:
     """
 
     name: str = "custom"
-    method: str = "covernet"
-    dataset: str = "argoverse1"
+    method: MethodName = "covernet"
+    dataset: DatasetName = "argoverse1"
     train_split: str | None = None
     val_split: str | None = None
-    train_fraction: float = 1.0
-    raster: str = "cpu"
-    set_epsilon_m: float | None = 2.0
-    set_size: int | None = None
-    set_method: str = "greedy"
-    set_max_samples: int | None = None
+    train_fraction: Annotated[float, Bounds(0.0, 1.0, low_open=True)] = 1.0
+    raster: RasterPreset = "cpu"
+    set_epsilon_m: Annotated[float | None, POSITIVE] = 2.0
+    set_size: Annotated[int | None, AT_LEAST_ONE] = None
+    set_method: SetMethod = "greedy"
+    set_max_samples: Annotated[int | None, AT_LEAST_ONE] = None
     set_file: str | None = None
-    backbone: str = "small_cnn"
-    hidden: int = 256
+    backbone: BackboneName = "small_cnn"
+    hidden: Annotated[int, AT_LEAST_ONE] = 256
     backbone_weights: str | None = None
-    epochs: int = 20
-    batch_size: int = 32
-    lr: float = 3e-3
-    lr_decay: float = 0.9
-    optimizer: str = "adam"
-    momentum: float = 0.9
-    weight_decay: float = 5e-4
-    offroad_lambda: float = 0.0
-    offroad_reduction: str = "sum"
-    ce_weighting: str = "none"
-    wce_tau_m: float = 1000.0
-    wce_delta0_m: float = 0.01
-    avoid_radius_m: float = 2.0
+    epochs: Annotated[int, AT_LEAST_ONE] = 20
+    batch_size: Annotated[int, AT_LEAST_ONE] = 32
+    lr: Annotated[float, POSITIVE] = 3e-3
+    lr_decay: Annotated[float, Bounds(0.0, 1.0, low_open=True)] = 0.9
+    optimizer: OptimizerName = "adam"
+    momentum: Annotated[float, Bounds(0.0, 1.0, high_open=True)] = 0.9
+    weight_decay: Annotated[float, NON_NEGATIVE] = 5e-4
+    offroad_lambda: Annotated[float, NON_NEGATIVE] = 0.0
+    offroad_reduction: OffroadReduction = "sum"
+    ce_weighting: CeWeighting = "none"
+    wce_tau_m: Annotated[float, POSITIVE] = 1000.0
+    wce_delta0_m: Annotated[float, POSITIVE] = 0.01
+    avoid_radius_m: Annotated[float, POSITIVE] = 2.0
     avoid_normalize: bool = True
-    mtp_modes: int = 1
-    mtp_angle_threshold_deg: float = 5.0
-    regression_weight: float = 1.0
-    map_only_epochs: int = 0
-    seed: int = 0
-    workers: int = 0
+    mtp_modes: Annotated[int, AT_LEAST_ONE] = 1
+    mtp_angle_threshold_deg: Annotated[float, Bounds(0.0, 180.0)] = 5.0
+    regression_weight: Annotated[float, NON_NEGATIVE] = 1.0
+    map_only_epochs: Annotated[int, NON_NEGATIVE] = 0
+    seed: Annotated[int, Bounds(0.0, MAX_SEED)] = 0
+    workers: Annotated[int, NON_NEGATIVE] = 0
 
     def __post_init__(self) -> None:
-        if self.ce_weighting not in CE_WEIGHTINGS:
-            raise ValueError(f"ce_weighting must be one of {', '.join(CE_WEIGHTINGS)}, got {self.ce_weighting!r}")
-        if self.optimizer not in ("sgd", "adam"):
-            raise ValueError(f"optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
-        if not 0 < self.train_fraction <= 1:
-            raise ValueError(f"train_fraction must be in (0, 1], got {self.train_fraction}")
-        if self.epochs < 1 or self.batch_size < 1:
-            raise ValueError("epochs and batch_size must be positive")
+        for name, hint in field_hints().items():
+            value = getattr(self, name)
+            problem = field_problem(value, hint)
+            if problem is not None:
+                raise ConfigFieldError(name, problem)
+            if _unwrap(hint)[0] is float and isinstance(value, int):
+                object.__setattr__(self, name, float(value))  # JSON 1 and 1.0 are the same setting
+        self._check_set_spec()
+        if self.set_size is not None and self.set_max_samples is not None and self.set_size > self.set_max_samples:
+            raise ConfigFieldError("set_size", f"must be <= set_max_samples ({self.set_max_samples}), the number of "
+                                   f"futures the set is drawn from; got {self.set_size}")
+        if self.backbone == "small_cnn" and self.backbone_weights:
+            others = ", ".join(b for b in BACKBONES if b != "small_cnn")
+            raise ConfigFieldError("backbone_weights", "is not allowed with backbone small_cnn, which has no "
+                                   f"pretrained weights; drop it or choose a backbone among {others}")
+
+    def _check_set_spec(self) -> None:
+        """A method with a trajectory set needs a buildable one (unless `set_file` names
+        it): greedy takes exactly one of an epsilon (the full cover) and a size (a truncated
+        cover), k-means a size and no epsilon."""
+        if self.method in METHODS_WITHOUT_SET or self.set_file:
+            return
+        if self.set_method == "kmeans":
+            if self.set_size is None:
+                raise ConfigFieldError("set_size", "must be given for a k-means set (set_method kmeans)")
+            if self.set_epsilon_m is not None:
+                raise ConfigFieldError("set_epsilon_m", "must be null for a k-means set (set_method kmeans)")
+        elif self.set_epsilon_m is not None and self.set_size is not None:
+            raise ConfigFieldError("set_size", "cannot be combined with set_epsilon_m: a greedy set is either the "
+                                   "full cover at set_epsilon_m or the first set_size picks; give one")
+        elif self.set_epsilon_m is None and self.set_size is None:
+            raise ConfigFieldError("set_epsilon_m", f"is null and so is set_size; {self.method} needs a set: the "
+                                   "full greedy cover at set_epsilon_m, or set_size picks")
 
     def to_json(self) -> str:
         """The config as JSON (stored in each run directory)."""
-        return json.dumps(asdict(self), indent=1, sort_keys=True)
+        return dumps_strict(asdict(self), indent=1, sort_keys=True)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], *, source: str | Path | None = None) -> TrainConfig:
-        """Build from a mapping, naming unknown keys."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+    def from_dict(cls, data: Any, *, source: str | Path | None = None, complete: bool = False) -> TrainConfig:
+        """Build from a mapping, naming unknown keys and the first bad field; `complete`
+        (a run's stored config.json) also requires every field to be present."""
+        if not isinstance(data, Mapping):
+            raise DataFormatError(f"a config must be a JSON object, not {type(data).__name__}", path=source)
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(str(k) for k in set(data) - set(known))
         if unknown:
             raise DataFormatError(f"unknown config keys {unknown}; known: {sorted(known)}", path=source)
+        missing = [k for k in known if k not in data]
+        if complete and missing:
+            raise DataFormatError(f"config lacks {'key' if len(missing) == 1 else 'keys'} {', '.join(missing)}",
+                                  path=source)
         try:
             return cls(**data)
-        except (TypeError, ValueError) as exc:
-            raise DataFormatError(f"bad config ({exc})", path=source) from None
+        except ConfigFieldError as exc:
+            raise DataFormatError(f"config field {exc.field!r} {exc.problem}", path=source) from None
+
+
+@cache
+def field_hints() -> dict[str, Any]:
+    """Each TrainConfig field's resolved annotation (with its `Annotated` bounds)."""
+    hints = get_type_hints(TrainConfig, include_extras=True)
+    return {f.name: hints[f.name] for f in fields(TrainConfig)}
 
 
 _PAPER: Final = dict(raster="paper", backbone="resnet50", hidden=4096, epochs=20, batch_size=32, lr=1e-3,
@@ -130,23 +298,29 @@ NAMED_CONFIGS: Final[dict[str, TrainConfig]] = {
 }
 
 
+def option_name(field: str) -> str:
+    """The `train` option that overrides `field` (`train_fraction` -> `--train-fraction`)."""
+    return "--" + field.replace("_", "-")
+
+
 def load_config(name_or_file: str, **overrides: Any) -> TrainConfig:
-    """A named config or a JSON file, with field overrides (None values are ignored)."""
+    """A named config or a JSON file (an object of TrainConfig fields), with field
+    overrides from the command line (None values are ignored)."""
     path = Path(name_or_file)
+    source: Path | None = None
     if name_or_file in NAMED_CONFIGS:
         base = NAMED_CONFIGS[name_or_file]
     elif path.suffix == ".json" or path.exists():
-        if not path.is_file():
+        if not path.exists():
             raise MissingDataError("config file does not exist", path=path)
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise DataFormatError(f"malformed config JSON ({exc})", path=path) from None
-        base = TrainConfig.from_dict(data, source=path)
+        source = path
+        base = TrainConfig.from_dict(read_json_object(path, what="config file"), source=path)
     else:
         raise UnknownNameError(f"unknown config {name_or_file!r}; named configs: {', '.join(NAMED_CONFIGS)}")
     clean = {k: v for k, v in overrides.items() if v is not None}
     try:
         return replace(base, **clean)
-    except (TypeError, ValueError) as exc:
-        raise DataFormatError(f"bad config override ({exc})", path=path if path.exists() else None) from None
+    except ConfigFieldError as exc:
+        if exc.field in clean:
+            raise DataFormatError(f"{option_name(exc.field)} {exc.problem}") from None
+        raise DataFormatError(f"config field {exc.field!r} {exc.problem}", path=source) from None

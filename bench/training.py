@@ -1,9 +1,19 @@
 """The one training harness: every learned row comes out of `train_run` and `evaluate_run`.
 
-A run directory holds `config.json`, `set.npz` (the trajectory set), `features/` (cached
-rasters, states, futures and off-road labels per split), `checkpoint.pt` (after every
-epoch, written atomically), `log.jsonl` (one line per epoch), `final.pt` and, after
-evaluation, `metrics_<split>.json`.
+A run directory holds the suite's marker (`bench.outputs`, kind `run`), `config.json`,
+`run.json` (dataset, dataroot, splits), `set.npz` (the trajectory set), `features/`
+(cached rasters, states, futures and off-road labels per split), `checkpoint.pt` (after
+every epoch, written atomically), `log.jsonl` (one line per epoch, rewritten from the
+checkpointed history), `final.pt` and, after evaluation, `plots/` and `metrics_<split>.json`.
+
+Everything a user can get wrong is checked before the folder is created or anything is
+cached (`plan_run`): the --out location (never a dataroot, never a folder the suite did
+not mark as a run), the stored config and checkpoint of a resumed run, the datasets and
+whether the train split fills one batch, the backbone weights. When preparation fails
+after all, `claimed_run_dir` removes what this call created. Every file of a run is read
+back through one checked reader per kind (`read_run_config`, `read_checkpoint`,
+`read_training_log`, `bench.trajsets.load_trajectory_set`, `bench.feature_cache`), so a
+truncated or foreign file is one line naming it.
 
 Multi-process: under `torchrun`, every rank trains a DistributedDataParallel replica on
 its DistributedSampler shard of each global batch (gloo on CPU, nccl on GPUs), rank 0
@@ -12,10 +22,12 @@ writes; evaluation shards samples across ranks and gathers each exactly once.
 
 from __future__ import annotations
 
-import json
+import contextlib
 import os
+import shutil
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -27,12 +39,14 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 from tqdm import tqdm
 
-from bench.atomic import atomic_path, write_text_atomic
-from bench.errors import BenchError, DataFormatError, MissingDataError
-from bench.feature_cache import FeatureCache, build_feature_cache
+from bench.atomic import atomic_path, make_parents, remove_empty, write_text_atomic
+from bench.errors import BenchError, DataFormatError, MissingDataError, NonFiniteError
+from bench.feature_cache import FeatureCache, build_feature_cache, read_cache_meta
 from bench.geometry import agent_to_global
-from bench.harness import DAC_KS, offroad_matrix, open_dataset
+from bench.harness import DAC_KS, check_method_output, offroad_matrix, open_dataset
+from bench.jsonio import JsonType, check_fields, parse_json_bytes, read_json_object
 from bench.metrics import DEFAULT_KS, dac_by_rank, per_sample_dac, per_sample_displacement
+from bench.outputs import check_output_dir, claim_dir
 from bench.raster import Rasterizer, get_raster_config
 from bench.registry import get_learned
 from bench.train_config import TrainConfig
@@ -43,9 +57,19 @@ from bench.trajsets import (
     save_trajectory_set,
 )
 from bench.typing import NDArrayAny
+from bench.validate import dumps_strict
 from methods.data import CachedFeatures, make_loader
 from methods.losses import offroad_bce
-from methods.trunk import Trunk, TrunkConfig, seeded_module
+from methods.trunk import (
+    Trunk,
+    TrunkConfig,
+    build_backbone,
+    checked_state_dict,
+    fit_state_dict,
+    load_torch_file,
+    seeded_module,
+    short_reason,
+)
 
 CHECKPOINT_FORMAT: Final = 1
 TOP_MODES: Final = 10  # metrics and DAC only look at the 10 most likely modes
@@ -85,6 +109,13 @@ def _log(msg: str, ddp: Distributed) -> None:
         print(msg, file=sys.stderr, flush=True)
 
 
+def _status(msg: str, ddp: Distributed) -> None:
+    """A preparation step (set building, caching), shown on a terminal like the progress
+    bars; a redirected stderr then holds nothing but the one error line if a step fails."""
+    if sys.stderr.isatty():
+        _log(msg, ddp)
+
+
 def _splits(config: TrainConfig, dataroot: str | Path | None) -> tuple[Any, Any]:
     train = open_dataset(config.dataset, dataroot, config.train_split)
     if config.train_split is None:
@@ -97,32 +128,152 @@ def _splits(config: TrainConfig, dataroot: str | Path | None) -> tuple[Any, Any]
     return train, val
 
 
-def prepare_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None, ddp: Distributed) -> dict[str, Any]:
-    """Config, trajectory set and feature caches of a run (built by rank 0, reused on resume)."""
-    run_dir.mkdir(parents=True, exist_ok=True)
+def _require_first_sample(adapter: Any) -> Any:
+    """The split's first sample; a split without samples is refused naming it."""
+    first = next(iter(adapter), None)
+    if first is None:
+        raise MissingDataError(f"the {adapter.split} split has no samples", dataset=adapter.name, path=adapter.dataroot)
+    return first
+
+
+def _check_enough_samples(train: Any, config: TrainConfig, world: int, needs_set: bool) -> None:
+    """Refuse, before anything is cached, a train split too small for the config: fewer
+    samples (after `train_fraction`) than one global batch, since each rank's
+    DistributedSampler shard holds floor(n / world) samples and its loader drops the
+    incomplete last batch, so an epoch would run nothing; or fewer fully observed futures
+    than the `set_size` anchors the set is to have. Only as many samples are streamed as it
+    takes to decide."""
+    per_rank = config.batch_size // world
+    enough = int((config.batch_size - 1) / config.train_fraction) + 2  # ceil(f * enough) >= batch_size
+    anchors = config.set_size if needs_set and not config.set_file and config.set_size else 0
+    n = full = 0
+    for sample in train:
+        n += 1
+        full += int(bool(sample.future_valid.all()) and sample.future_xy.shape[0] == train.protocol.future_steps)
+        if n >= enough and full >= anchors:
+            break
+    usable = len(_train_indices(n, config))
+    if usable // world < per_rank:
+        fraction = f" ({usable} with train_fraction {config.train_fraction:g})" if config.train_fraction < 1 else ""
+        ranks = f" over {world} processes" if world > 1 else ""
+        raise MissingDataError(f"the {train.split} split has {n} training samples{fraction}, fewer than one batch of "
+                               f"batch_size {config.batch_size}{ranks}; lower batch_size or train on more data",
+                               dataset=train.name, path=train.dataroot)
+    if full < anchors:
+        raise MissingDataError(f"the {train.split} split has {full} fully observed futures, fewer than the set_size "
+                               f"{anchors} anchors of config {config.name!r}; lower set_size", dataset=train.name,
+                               path=train.dataroot)
+
+
+@dataclass
+class RunPlan:
+    """What `train_run` checked before touching the run folder (see `plan_run`)."""
+
+    train: Any
+    val: Any
+    head_cls: Any
+    has_map: dict[str, bool]
+    trajectory_set: TrajectorySet | None  # the run's set.npz, or the config's set_file, when there is one
+    resume_from: Checkpoint | None
+
+
+def _protected_root(dataroot: str | Path | None) -> Path:
+    """The dataroot a run folder must not overlap: the one given, or the embedded dataset's."""
+    if dataroot is not None:
+        return Path(dataroot)
+    from adapters.synthetic.generate import default_dataroot
+
+    return default_dataroot()
+
+
+def plan_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None, resume: bool,
+             ddp: Distributed) -> RunPlan:
+    """Every check that can fail on the user's input, before the run folder is created or
+    anything is cached: the --out location, the stored config and checkpoint of a resumed
+    run, the datasets and their sample counts, the set specification, the backbone weights."""
+    check_output_dir(run_dir, "run", dataroots=[_protected_root(dataroot)])
+    checkpoint = run_dir / "checkpoint.pt"
+    if not resume and checkpoint.is_file():
+        raise BenchError("run directory already has a checkpoint; pass --resume to continue it or use a new --out",
+                         path=run_dir)
     config_path = run_dir / "config.json"
-    if config_path.is_file():
-        stored = TrainConfig.from_dict(json.loads(config_path.read_text()), source=config_path)
-        if stored != config:
-            raise BenchError("the run directory holds a different config; use a new --out or the same config",
-                             path=config_path)
-    train, val = _splits(config, dataroot)
+    if config_path.exists() and read_run_config(config_path) != config:
+        raise BenchError("the run directory holds a different config; use a new --out or the same config",
+                         path=config_path)
+    if config.batch_size % ddp.world:
+        raise BenchError(f"batch_size {config.batch_size} must be divisible by the {ddp.world} processes")
     head_cls = get_learned(config.method)
+    train, val = _splits(config, dataroot)
+    has_map = {"train": _require_first_sample(train).map_ref is not None,
+               "val": _require_first_sample(val).map_ref is not None}
+    _check_enough_samples(train, config, ddp.world, head_cls.needs_set)
+    if not has_map["train"] and (config.offroad_lambda > 0 or config.map_only_epochs):
+        raise MissingDataError(f"config {config.name!r} uses the off-road loss, which needs maps, and the "
+                               f"{train.split} split has none", dataset=train.name, path=train.dataroot)
+    if config.backbone_weights:  # read and fit the file now, not after an hour of caching
+        trunk_cfg = TrunkConfig(backbone=config.backbone, hidden=config.hidden, backbone_weights=config.backbone_weights)
+        seeded_module(lambda: build_backbone(trunk_cfg), config.seed)
+    trajectory_set = None
+    if head_cls.needs_set:
+        set_path = run_dir / "set.npz"
+        if set_path.exists():
+            trajectory_set = load_trajectory_set(set_path, train.protocol)
+        elif config.set_file:
+            trajectory_set = load_trajectory_set(config.set_file, train.protocol)
+    resume_from = read_checkpoint(checkpoint) if resume and checkpoint.exists() else None
+    return RunPlan(train, val, head_cls, has_map, trajectory_set, resume_from)
+
+
+@contextlib.contextmanager
+def claimed_run_dir(run_dir: Path, ddp: Distributed) -> Iterator[None]:
+    """Create (or reuse) the marked run folder for the body; when the body fails, remove
+    what this call created: the whole folder and its new parents when it made them, else
+    only the entries that were not there before (an earlier run's files stay)."""
+    if not ddp.main:
+        yield
+        return
+    new_parents = make_parents(run_dir.parent)
+    before = {p.name for p in run_dir.iterdir()} if run_dir.is_dir() else set()
+    created = claim_dir(run_dir, "run")
+    try:
+        yield
+    except BaseException:
+        if created:
+            shutil.rmtree(run_dir, ignore_errors=True)
+        else:
+            for entry in run_dir.iterdir():
+                if entry.name in before:
+                    continue
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry, ignore_errors=True)
+                else:
+                    entry.unlink(missing_ok=True)
+        remove_empty(new_parents)
+        raise
+
+
+def prepare_run(config: TrainConfig, run_dir: Path, plan: RunPlan, ddp: Distributed) -> TrajectorySet | None:
+    """Config, trajectory set and feature caches of a run (built by rank 0, reused on
+    resume); returns the set as stored in set.npz (float32)."""
+    train, val, head_cls = plan.train, plan.val, plan.head_cls
     set_path = run_dir / "set.npz"
     ts_opt: TrajectorySet | None = None
     if ddp.main:
-        write_text_atomic(config_path, config.to_json() + "\n")
+        write_text_atomic(run_dir / "config.json", config.to_json() + "\n")
         meta = {"dataset": config.dataset, "dataroot": str(train.dataroot), "train_split": train.split,
                 "val_split": val.split, "protocol": train.protocol.name}
-        write_text_atomic(run_dir / "run.json", json.dumps(meta, indent=1) + "\n")
+        write_text_atomic(run_dir / "run.json", dumps_strict(meta, indent=1) + "\n")
         if head_cls.needs_set and not set_path.is_file():
-            if config.set_file:
-                ts = load_trajectory_set(config.set_file, train.protocol)
-            else:
-                _log(f"building the trajectory set from {train.name}/{train.split} futures", ddp)
-                ts = build_trajectory_set(train, train.protocol, dataset=train.name, epsilon_m=config.set_epsilon_m,
-                                          size=config.set_size, method="kmeans" if config.set_method == "kmeans" else "greedy",
-                                          max_samples=config.set_max_samples, seed=config.seed)
+            ts = plan.trajectory_set
+            if ts is None:
+                _status(f"building the trajectory set from {train.name}/{train.split} futures", ddp)
+                try:
+                    ts = build_trajectory_set(train, train.protocol, dataset=train.name, epsilon_m=config.set_epsilon_m,
+                                              size=config.set_size, method=config.set_method,
+                                              max_samples=config.set_max_samples, seed=config.seed)
+                except ValueError as exc:  # e.g. more anchors asked for than there are futures
+                    raise BenchError(f"cannot build the trajectory set of config {config.name!r}: {exc}",
+                                     dataset=train.name) from None
             save_trajectory_set(ts, set_path)
         ts_opt = load_trajectory_set(set_path, train.protocol) if head_cls.needs_set else None
         for split, adapter in (("train", train), ("val", val)):
@@ -132,9 +283,9 @@ def prepare_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None,
                 folder = run_dir / "features" / f"{split}{variant}"
                 if (folder / "meta.json").is_file():
                     continue
-                _log(f"caching {adapter.name}/{adapter.split} features{variant} into {folder}", ddp)
+                _status(f"caching {adapter.name}/{adapter.split} features{variant} into {folder}", ddp)
                 raster = get_raster_config(config.raster, draw_agents=draw_agents)
-                has_map = next(iter(adapter)).map_ref is not None
+                has_map = plan.has_map[split]
                 build_feature_cache(iter(adapter), folder, rasterizer=Rasterizer(raster, adapter.load_map),
                                     drivable=adapter.drivable_raster if has_map else None,
                                     trajectory_set=ts_opt if has_map else None,
@@ -144,7 +295,7 @@ def prepare_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None,
     ddp.barrier()
     if head_cls.needs_set and ts_opt is None:  # ranks other than 0 read what rank 0 wrote
         ts_opt = load_trajectory_set(set_path, train.protocol)
-    return {"train": train, "val": val, "set": ts_opt, "head_cls": head_cls}
+    return ts_opt
 
 
 def _device(ddp: Distributed) -> torch.device:
@@ -157,17 +308,22 @@ def _device(ddp: Distributed) -> torch.device:
 
 
 def build_model(config: TrainConfig, ts: TrajectorySet | None, future_steps: int,
-                device: torch.device | None = None) -> tuple[Any, Trunk]:
-    """(head, trunk) with the trunk seeded from the config, on `device` (default CPU)."""
+                device: torch.device | None = None, *, pretrained: bool = True) -> tuple[Any, Trunk]:
+    """(head, trunk) with the trunk seeded from the config, on `device` (default CPU);
+    `pretrained=False` skips the backbone weights file (weights that are loaded next)."""
     device = device or torch.device("cpu")
     set_tensor = None if ts is None else torch.tensor(np.array(ts.trajectories), dtype=torch.float32, device=device)
     head = get_learned(config.method)(config, set_tensor, future_steps)
-    trunk_cfg = TrunkConfig(backbone=config.backbone, hidden=config.hidden, backbone_weights=config.backbone_weights)
-    try:
-        trunk = seeded_module(lambda: Trunk(trunk_cfg, head.output_dim), config.seed)
-    except ValueError as exc:
-        raise BenchError(str(exc)) from None
+    trunk_cfg = TrunkConfig(backbone=config.backbone, hidden=config.hidden,
+                            backbone_weights=config.backbone_weights if pretrained else None)
+    trunk = seeded_module(lambda: Trunk(trunk_cfg, head.output_dim), config.seed)
     return head, trunk.to(device)
+
+
+def describe_model(config: TrainConfig, head: Any) -> str:
+    """The model a config builds, for messages about weights that do not fit it."""
+    return (f"config {config.name!r} ({config.method}, backbone {config.backbone}, hidden {config.hidden}, "
+            f"{head.output_dim} outputs)")
 
 
 def _optimizer(config: TrainConfig, params: Any) -> torch.optim.Optimizer:
@@ -189,14 +345,65 @@ def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
         torch.save(state, tmp)
 
 
-def _load_checkpoint(path: Path) -> dict[str, Any]:
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - torch raises many types for damaged files
-        raise DataFormatError(f"unreadable checkpoint ({type(exc).__name__}: {exc})".splitlines()[0], path=path) from None
+@dataclass(frozen=True)
+class Checkpoint:
+    """A checked `checkpoint.pt` / `final.pt`: the last finished epoch (phase index), the
+    trunk's state dict, the optimizer's (empty in final.pt) and the per-epoch log records."""
+
+    epoch: int
+    model: dict[str, torch.Tensor]
+    optimizer: dict[str, Any]
+    history: list[dict[str, Any]]
+
+
+CHECKPOINT_KEYS: Final[dict[str, JsonType]] = {"epoch": int, "model": dict, "optimizer": dict, "history": str}
+
+
+def read_checkpoint(path: Path, *, what: str = "checkpoint") -> Checkpoint:
+    """The one checkpoint reader: a truncated or foreign file, a missing key, a value of the
+    wrong type, a history that is not the JSON log, or non-finite weights are refused in
+    one line naming the file."""
+    state = load_torch_file(path, what=what)
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise DataFormatError("not a trajset-bench checkpoint", path=path)
-    return state
+        found = f"format {state.get('format')!r}" if isinstance(state, dict) else f"a {type(state).__name__}"
+        raise DataFormatError(f"not a trajset-bench {what} (it holds {found}, expected format {CHECKPOINT_FORMAT})",
+                              path=path)
+    check_fields(state, CHECKPOINT_KEYS, what=what, path=path)
+    if state["epoch"] < 0:
+        raise DataFormatError(f"{what}: epoch is {state['epoch']}, expected >= 0", path=path)
+    model = checked_state_dict(state["model"], what=f"{what} weights", path=path)
+    bad = next((k for k, v in model.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())), None)
+    if bad is not None:
+        raise NonFiniteError(f"{what} weights: {bad} holds NaN or infinite values (did training diverge?)", path=path)
+    history = parse_json_bytes(state["history"].encode(), what=f"{what} history", path=path)
+    if not isinstance(history, list) or not all(isinstance(r, dict) for r in history):
+        raise DataFormatError(f"{what} history is not a list of epoch records", path=path)
+    return Checkpoint(int(state["epoch"]), model, dict(state["optimizer"]), history)
+
+
+def read_training_log(path: Path) -> list[dict[str, Any]]:
+    """The epoch records of a run's log.jsonl (none when it is absent), each checked."""
+    if not path.exists():
+        return []
+    try:
+        lines = path.read_bytes().splitlines()
+    except OSError as exc:
+        raise DataFormatError(f"cannot read the training log ({exc.strerror})", path=path) from None
+    records = []
+    for number, line in enumerate(lines, 1):
+        if line.strip():
+            record = parse_json_bytes(line, what=f"training log line {number}", path=path)
+            if not isinstance(record, dict):
+                raise DataFormatError(f"training log line {number} is not a JSON object", path=path)
+            check_fields(record, {"epoch": int}, what=f"training log line {number}", path=path)
+            records.append(record)
+    return records
+
+
+def _write_log(path: Path, history: list[dict[str, Any]]) -> None:
+    """log.jsonl, rewritten whole from the checkpointed history: a run killed between the
+    log and the checkpoint, then resumed, lists each epoch once."""
+    write_text_atomic(path, "".join(dumps_strict(r) + "\n" for r in history))
 
 
 def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None = None, resume: bool = False,
@@ -211,30 +418,38 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
     torch.use_deterministic_algorithms(True, warn_only=device.type != "cpu")
     run_dir = Path(run_dir)
     checkpoint = run_dir / "checkpoint.pt"
-    if not resume and checkpoint.is_file():
-        raise BenchError("run directory already has a checkpoint; pass --resume to continue it or use a new --out",
-                         path=run_dir)
-    ctx = prepare_run(config, run_dir, dataroot, ddp)
-    head, trunk = build_model(config, ctx["set"], ctx["train"].protocol.future_steps, device)
-    device_ids = [device.index] if device.type == "cuda" else None
-    model: torch.nn.Module = DistributedDataParallel(trunk, device_ids=device_ids) if ddp.world > 1 else trunk
-    optimizer = _optimizer(config, model.parameters())
-    start_epoch, history = 0, []
-    if resume and checkpoint.is_file():
-        state = _load_checkpoint(checkpoint)
-        trunk.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        start_epoch, history = int(state["epoch"]) + 1, list(json.loads(state["history"]))
-        _log(f"resuming {run_dir} after epoch {start_epoch}", ddp)
-    if config.batch_size % ddp.world:
-        raise BenchError(f"batch_size {config.batch_size} must be divisible by the {ddp.world} processes")
-    per_rank = config.batch_size // ddp.world
-    phases = [("pretrain", e) for e in range(config.map_only_epochs)] + [("train", e) for e in range(config.epochs)]
-    datasets = {"train": CachedFeatures(run_dir / "features" / "train")}
-    if config.map_only_epochs:
-        datasets["pretrain"] = CachedFeatures(run_dir / "features" / "train_maponly")
-    if datasets["train"].cache.onroad is None and (config.offroad_lambda > 0 or config.map_only_epochs):
-        raise MissingDataError("the off-road loss needs maps, and this dataset has none", dataset=config.dataset)
+    plan = plan_run(config, run_dir, dataroot, resume, ddp)
+    with claimed_run_dir(run_dir, ddp):
+        trajectory_set = prepare_run(config, run_dir, plan, ddp)
+        head, trunk = build_model(config, trajectory_set, plan.train.protocol.future_steps, device)
+        device_ids = [device.index] if device.type == "cuda" else None
+        model: torch.nn.Module = DistributedDataParallel(trunk, device_ids=device_ids) if ddp.world > 1 else trunk
+        optimizer = _optimizer(config, model.parameters())
+        start_epoch, history = 0, []
+        if plan.resume_from is not None:
+            state = plan.resume_from
+            fit_state_dict(trunk, state.model, what="checkpoint weights", path=checkpoint,
+                           model=describe_model(config, head))
+            try:
+                optimizer.load_state_dict(state.optimizer)
+            except (ValueError, KeyError, TypeError, RuntimeError) as exc:
+                raise DataFormatError(f"the checkpoint's optimizer state does not fit {config.optimizer} on this "
+                                      f"model ({short_reason(exc)})", path=checkpoint) from None
+            start_epoch, history = state.epoch + 1, list(state.history)
+            _log(f"resuming {run_dir} after epoch {start_epoch}", ddp)
+        per_rank = config.batch_size // ddp.world
+        phases = [("pretrain", e) for e in range(config.map_only_epochs)] + [("train", e) for e in range(config.epochs)]
+        datasets = {"train": CachedFeatures(run_dir / "features" / "train")}
+        if config.map_only_epochs:
+            datasets["pretrain"] = CachedFeatures(run_dir / "features" / "train_maponly")
+        if datasets["train"].cache.onroad is None and (config.offroad_lambda > 0 or config.map_only_epochs):
+            raise MissingDataError("the off-road loss needs maps, and this dataset has none", dataset=config.dataset)
+        for name, cached in datasets.items():
+            labels = cached.cache.onroad
+            if labels is not None and trajectory_set is not None and labels.shape[1] != trajectory_set.size:
+                raise DataFormatError(f"the {name} cache labels {labels.shape[1]} set trajectories, the run's set.npz "
+                                      f"has {trajectory_set.size}; delete the features folder to rebuild it",
+                                      path=cached.cache.folder / "meta.json")
     kill_at = os.environ.get(KILL_ENV)
     for epoch in range(start_epoch, len(phases)):
         phase, phase_epoch = phases[epoch]
@@ -282,15 +497,14 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
                   "samples_per_s": round(seen / max(wall, 1e-9), 2), **{k: v / max(seen, 1) for k, v in sums.items()}}
         history.append(record)
         if ddp.main:
-            with (run_dir / "log.jsonl").open("a") as fh:
-                fh.write(json.dumps(record) + "\n")
+            _write_log(run_dir / "log.jsonl", history)
             _save_checkpoint(checkpoint, {"format": CHECKPOINT_FORMAT, "epoch": epoch, "model": trunk.state_dict(),
-                                          "optimizer": optimizer.state_dict(), "history": json.dumps(history)})
+                                          "optimizer": optimizer.state_dict(), "history": dumps_strict(history)})
             _log(f"{phase} epoch {phase_epoch + 1}: loss {record['loss']:.4f}, {record['samples_per_s']:.0f} samples/s", ddp)
         ddp.barrier()
     if ddp.main:
         _save_checkpoint(run_dir / "final.pt", {"format": CHECKPOINT_FORMAT, "epoch": len(phases) - 1,
-                                                "model": trunk.state_dict(), "optimizer": {}, "history": json.dumps(history),
+                                                "model": trunk.state_dict(), "optimizer": {}, "history": dumps_strict(history),
                                                 "weights_origin": trunk.weights_origin})
     ddp.barrier()
     last = history[-1] if history else {}
@@ -298,19 +512,41 @@ def train_run(config: TrainConfig, run_dir: Path, *, dataroot: str | Path | None
             "samples_per_s": last.get("samples_per_s"), "weights_origin": trunk.weights_origin, "world": ddp.world}
 
 
+RUN_FILES: Final = ("config.json", "run.json", "final.pt")
+RUN_META: Final[dict[str, JsonType]] = {"dataset": str, "dataroot": str, "train_split": str, "val_split": str,
+                                        "protocol": str}
+
+
+def read_run_config(path: Path) -> TrainConfig:
+    """A run's stored config.json: a JSON object with every TrainConfig field, each valid."""
+    return TrainConfig.from_dict(read_json_object(path, what="run config"), source=path, complete=True)
+
+
 def load_trained(run_dir: Path) -> tuple[TrainConfig, Any, Trunk, dict[str, Any]]:
-    """(config, head, trunk with the final weights, run metadata) of a finished run."""
+    """(config, head, trunk with the final weights, run metadata) of a finished run; a
+    folder that is not a run, or one with a missing, corrupt or ill-fitting file, is
+    refused naming the file."""
     run_dir = Path(run_dir)
-    for name in ("config.json", "run.json", "final.pt"):
+    if not run_dir.is_dir():
+        what = "does not exist" if not run_dir.exists() else "is a file"
+        raise MissingDataError(f"not a finished run: the folder {what} (train one with `trajset-bench train --out`)",
+                               path=run_dir)
+    for name in RUN_FILES:
         if not (run_dir / name).is_file():
-            raise MissingDataError(f"not a finished run: {name} is missing (train it first)", path=run_dir)
-    config = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()), source=run_dir / "config.json")
-    meta = json.loads((run_dir / "run.json").read_text())
-    ts = load_trajectory_set(run_dir / "set.npz") if (run_dir / "set.npz").is_file() else None
-    future_steps = ts.future_steps if ts is not None else FeatureCache(run_dir / "features" / "val").meta["future_steps"]
-    head, trunk = build_model(config, ts, future_steps)
-    state = _load_checkpoint(run_dir / "final.pt")
-    trunk.load_state_dict(state["model"])
+            raise MissingDataError(f"not a finished run: {name} is missing (train it first)", path=run_dir / name)
+    config = read_run_config(run_dir / "config.json")
+    meta = read_json_object(run_dir / "run.json", RUN_META, what="run metadata")
+    head_cls = get_learned(config.method)
+    set_path = run_dir / "set.npz"
+    if head_cls.needs_set and not set_path.is_file():
+        raise MissingDataError(f"not a finished run: set.npz is missing ({config.method} needs its trajectory set)",
+                               path=set_path)
+    ts = load_trajectory_set(set_path) if head_cls.needs_set else None
+    future_steps = ts.future_steps if ts is not None else read_cache_meta(run_dir / "features" / "val")[0]["future_steps"]
+    head, trunk = build_model(config, ts, future_steps, pretrained=False)
+    final = read_checkpoint(run_dir / "final.pt", what="final weights")
+    fit_state_dict(trunk, final.model, what="final weights", path=run_dir / "final.pt",
+                   model=describe_model(config, head))
     trunk.eval()
     return config, head, trunk, meta
 
@@ -343,6 +579,10 @@ def evaluate_run(run_dir: Path, *, split: str = "val", flavour: str = "paper") -
     config, head, trunk, meta = load_trained(Path(run_dir))
     cache_dir = Path(run_dir) / "features" / split
     cache = FeatureCache(cache_dir)
+    if cache.meta["future_steps"] != head.future_steps:
+        raise DataFormatError(f"the cache holds {cache.meta['future_steps']}-step futures, the run predicts "
+                              f"{head.future_steps}", path=cache_dir / "meta.json")
+    log = read_training_log(Path(run_dir) / "log.jsonl")
     indices = np.arange(len(cache))[ddp.rank :: ddp.world]
     part = predict_cache(head, trunk, cache_dir, indices)
     if ddp.world > 1:
@@ -355,6 +595,8 @@ def evaluate_run(run_dir: Path, *, split: str = "val", flavour: str = "paper") -
         raise BenchError("evaluation did not score every sample exactly once", path=cache_dir)
     gt = np.asarray(cache.futures, dtype=np.float64)
     gt_valid = np.asarray(cache.future_valid, dtype=bool)
+    check_method_output(config.method, cache.keys, part["trajectories"], part["probabilities"],
+                        future_steps=gt.shape[1], dataset=meta["dataset"])
     per = per_sample_displacement(part["trajectories"], part["probabilities"], gt, ks=DEFAULT_KS, flavour=flavour,
                                   gt_valid=gt_valid)
     metrics: dict[str, Any] = {k: float(v.mean()) for k, v in per.items()}
@@ -372,8 +614,8 @@ def evaluate_run(run_dir: Path, *, split: str = "val", flavour: str = "paper") -
     metrics.update(samples=int(len(cache)), split=split, flavour=flavour, method=config.method, config=config.name,
                    dataset=meta["dataset"], set_size=None if head.trajectory_set is None else int(head.trajectory_set.shape[0]))
     if ddp.main:
-        write_text_atomic(Path(run_dir) / f"metrics_{split}.json", json.dumps(metrics, indent=1) + "\n")
         from bench.plots import plot_run
 
-        plot_run(Path(run_dir), metrics)
+        plot_run(Path(run_dir), metrics, log)
+        write_text_atomic(Path(run_dir) / f"metrics_{split}.json", dumps_strict(metrics, indent=1) + "\n")
     return metrics

@@ -13,7 +13,8 @@ still-uncovered neighbours and updates it as elements get covered: O(nnz + |K| N
 
 from __future__ import annotations
 
-import json
+import zipfile
+import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -23,9 +24,11 @@ import numpy as np
 
 from bench.atomic import atomic_path
 from bench.errors import DataFormatError, MissingDataError, SetMismatchError
+from bench.jsonio import JsonType, check_fields, json_kind, parse_json_bytes
 from bench.protocols import Protocol
 from bench.safe_pickle import safe_load_pickle
 from bench.typing import NDArrayAny, NDArrayFloat, NDArrayInt
+from bench.validate import bad_coordinate_rows, check_coordinates, dumps_strict
 
 FORMAT_VERSION: Final = 1
 PROBE_POINTS: Final = 6  # points per trajectory the KD-tree indexes
@@ -231,38 +234,99 @@ def save_trajectory_set(ts: TrajectorySet, path: Path) -> None:
     """Write `ts` as a versioned .npz (trajectories + JSON metadata), atomically."""
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez_compressed(tmp, trajectories=ts.trajectories.astype(np.float32),
-                            metadata=np.frombuffer(json.dumps(ts.metadata()).encode(), dtype=np.uint8))
+                            metadata=np.frombuffer(dumps_strict(ts.metadata()).encode(), dtype=np.uint8))
 
 
 def load_trajectory_set(path: str | Path, protocol: Protocol | None = None) -> TrajectorySet:
     """Read a set file (ours, .npz) or a nuscenes-devkit CoverNet set (.pkl: a pickled list
-    of 12 x 2 trajectories, 6 s at 2 Hz), refusing one built for another protocol."""
+    of 12 x 2 trajectories, 6 s at 2 Hz), refusing one built for another protocol.
+
+    This is the one reader of set files: a truncated or foreign archive, metadata with a
+    missing key or a value of the wrong type, or a member with a NaN, an infinity or a
+    coordinate beyond `bench.validate.MAX_ABS_COORD_M` is refused naming the file.
+    """
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise MissingDataError("trajectory-set file does not exist", path=p)
+    if not p.is_file():
+        raise DataFormatError("is not a trajectory-set file (not a regular file)", path=p)
     ts = _load_devkit_pkl(p) if p.suffix == ".pkl" else _load_npz(p)
     if protocol is not None:
         ts.check_protocol(protocol, source=p)
     return ts
 
 
-def _load_npz(p: Path) -> TrajectorySet:
+# What every set file's metadata records (`TrajectorySet.metadata`), with JSON types.
+SET_METADATA: Final[dict[str, JsonType]] = {
+    "epsilon_m": (float, type(None)), "method": str, "dataset": str, "protocol": str, "hz": float,
+    "future_steps": int, "source_samples": int, "seed": int, "extra": dict, "size": int,
+}
+NPZ_MEMBERS: Final = ("trajectories", "metadata")
+
+
+def _read_npz_members(p: Path) -> tuple[NDArrayAny, NDArrayAny]:
+    """The raw (trajectories, metadata) arrays of a set archive, or a one-line refusal."""
     try:
-        with np.load(p, allow_pickle=False) as z:
-            trajectories = np.asarray(z["trajectories"], dtype=np.float64)
-            meta = json.loads(bytes(z["metadata"]).decode())
-    except (OSError, ValueError, KeyError, EOFError, json.JSONDecodeError) as exc:
-        raise DataFormatError(f"not a trajectory-set file ({type(exc).__name__}: {exc})", path=p) from None
+        loaded = np.load(p, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise DataFormatError("is a single numpy array, not a trajectory-set archive", path=p)
+        with loaded as z:
+            absent = [m for m in NPZ_MEMBERS if m not in z.files]
+            if absent:
+                held = ", ".join(z.files[:4]) + (f" and {len(z.files) - 4} more" if len(z.files) > 4 else "")
+                raise DataFormatError(f"not a trajectory-set file: the archive lacks {', '.join(absent)} "
+                                      f"(it holds {held or 'nothing'})", path=p)
+            return np.asarray(z["trajectories"]), np.asarray(z["metadata"])
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        # a truncated or foreign file: numpy raises whichever its reader meets first
+        raise DataFormatError(f"not a trajectory-set file, or truncated ({type(exc).__name__}: {exc})"
+                              .splitlines()[0], path=p) from None
+
+
+def _load_npz(p: Path) -> TrajectorySet:
+    raw, meta_bytes = _read_npz_members(p)
+    if meta_bytes.dtype != np.uint8 or meta_bytes.ndim != 1:
+        raise DataFormatError(f"set metadata is a {meta_bytes.dtype} array of shape {list(meta_bytes.shape)}, "
+                              "expected JSON bytes", path=p)
+    meta = parse_json_bytes(meta_bytes.tobytes(), what="set metadata", path=p)
+    if not isinstance(meta, dict):
+        raise DataFormatError(f"set metadata holds a JSON {json_kind(meta)}, not an object", path=p)
     version = meta.get("format_version")
     if version != FORMAT_VERSION:
         raise SetMismatchError(f"set file format version {version!r}; this trajset-bench reads version {FORMAT_VERSION}",
                                path=p)
-    fields = {k: meta[k] for k in ("epsilon_m", "method", "dataset", "protocol", "hz", "future_steps", "source_samples",
-                                   "seed", "extra")}
-    try:
-        return TrajectorySet(trajectories=trajectories, **fields)
-    except ValueError as exc:
-        raise DataFormatError(str(exc), path=p) from None
+    check_fields(meta, SET_METADATA, what="set metadata", path=p)
+    eps, hz = meta["epsilon_m"], float(meta["hz"])
+    if eps is not None and not eps > 0:
+        raise DataFormatError(f"set metadata: epsilon_m is {eps}, expected a positive radius or null", path=p)
+    if not hz > 0:
+        raise DataFormatError(f"set metadata: hz is {hz:g}, expected a positive rate", path=p)
+    if meta["future_steps"] < 1 or meta["source_samples"] < 0:
+        raise DataFormatError(f"set metadata: future_steps {meta['future_steps']} and source_samples "
+                              f"{meta['source_samples']} must be positive and non-negative", path=p)
+    trajectories = _checked_members(raw, p, future_steps=int(meta["future_steps"]))
+    if meta["size"] != trajectories.shape[0]:
+        raise DataFormatError(f"set metadata records {meta['size']} trajectories, the archive holds "
+                              f"{trajectories.shape[0]}", path=p)
+    return TrajectorySet(trajectories, None if eps is None else float(eps), meta["method"], meta["dataset"],
+                         meta["protocol"], hz, int(meta["future_steps"]), int(meta["source_samples"]),
+                         int(meta["seed"]), dict(meta["extra"]))
+
+
+def _checked_members(raw: NDArrayAny, p: Path, *, future_steps: int) -> NDArrayFloat:
+    """(K, T, 2) float64 members, refused unless numeric, of that shape and all coordinates
+    finite and within `MAX_ABS_COORD_M` (the first bad member and point are named)."""
+    if raw.dtype.kind not in "fiu":
+        raise DataFormatError(f"set trajectories are {raw.dtype} values, expected numbers", path=p)
+    if raw.ndim != 3 or raw.shape[1:] != (future_steps, 2) or raw.shape[0] == 0:
+        raise DataFormatError(f"set trajectories have shape {list(raw.shape)}, expected [K >= 1, {future_steps}, 2]",
+                              path=p)
+    trajectories = np.asarray(raw, dtype=np.float64)
+    bad = bad_coordinate_rows(trajectories.reshape(trajectories.shape[0], -1))
+    if bad.any():
+        k = int(np.argmax(bad))
+        check_coordinates(trajectories[k], what=f"set member {k} of {trajectories.shape[0]}", path=p)
+    return trajectories
 
 
 DEVKIT_SET_SHAPE: Final = (12, 2)
@@ -270,19 +334,23 @@ DEVKIT_SET_SHAPE: Final = (12, 2)
 
 def _load_devkit_pkl(p: Path) -> TrajectorySet:
     obj = safe_load_pickle(p)
-    if not isinstance(obj, (list, np.ndarray)) or len(obj) == 0:
-        raise DataFormatError("expected a non-empty list of 12 x 2 trajectories", path=p)
+    if not isinstance(obj, (list, tuple, np.ndarray)) or len(obj) == 0:
+        what = "an empty container" if isinstance(obj, (list, tuple, np.ndarray)) else f"a {type(obj).__name__}"
+        raise DataFormatError(f"expected a non-empty list of 12 x 2 trajectories, the pickle holds {what}", path=p)
     try:
-        traj = np.asarray(obj, dtype=np.float64)
+        raw = np.asarray(obj)
     except (ValueError, TypeError):
-        raise DataFormatError("the list holds something other than 12 x 2 numeric trajectories", path=p) from None
-    if traj.ndim != 3 or traj.shape[1:] != DEVKIT_SET_SHAPE:
-        raise DataFormatError(f"expected trajectories of shape 12 x 2, got {list(traj.shape[1:])}", path=p)
-    if not np.isfinite(traj).all():
-        raise DataFormatError("NaN or infinite coordinates", path=p)
+        raise DataFormatError("the list holds something other than 12 x 2 numeric trajectories (ragged or mixed)",
+                              path=p) from None
+    if raw.dtype.kind not in "fiu":
+        # strings such as "1.5" would convert silently; the devkit writes numbers
+        raise DataFormatError(f"the list holds {raw.dtype} values, expected 12 x 2 numeric trajectories", path=p)
+    if raw.ndim != 3 or raw.shape[1:] != DEVKIT_SET_SHAPE:
+        raise DataFormatError(f"expected trajectories of shape 12 x 2, got {list(raw.shape[1:])}", path=p)
+    traj = _checked_members(raw, p, future_steps=DEVKIT_SET_SHAPE[0])
     stem_eps = p.stem.removeprefix("epsilon_")
     eps = float(stem_eps) if stem_eps.replace(".", "", 1).isdigit() else None
-    return TrajectorySet(traj, eps, "devkit_pkl", "nuscenes", "nuscenes_challenge", 2.0, 12, 0,
+    return TrajectorySet(traj, eps if eps else None, "devkit_pkl", "nuscenes", "nuscenes_challenge", 2.0, 12, 0,
                          extra={"source_file": p.name})
 
 

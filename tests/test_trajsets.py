@@ -147,4 +147,4 @@ def test_cli_sets_build_and_info(embedded_root, tmp_path, capsys):
     assert main(["sets", "info", str(out), "--dataset", "nuscenes"]) == 2
     assert "cannot be used with nuscenes_challenge" in capsys.readouterr().err
     assert main(["sets", "build", "--dataset", "argoverse1", "--out", str(tmp_path / "x.npz")]) == 2
-    assert "exactly one of an epsilon" in capsys.readouterr().err
+    assert "needs --epsilon (metres) or --size" in capsys.readouterr().err

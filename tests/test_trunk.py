@@ -21,7 +21,7 @@ def test_backbone_weights_from_a_local_file(tmp_path):
     random_init = Trunk(TrunkConfig(backbone="resnet18", hidden=16), 5)
     assert "random init" in random_init.weights_origin
     (tmp_path / "bad.pth").write_bytes(b"not a checkpoint")
-    with pytest.raises(DataFormatError, match="not a loadable state dict"):
+    with pytest.raises(DataFormatError, match="truncated or not a torch file"):
         Trunk(TrunkConfig(backbone="resnet18", hidden=16, backbone_weights=str(tmp_path / "bad.pth")), 5)
     with pytest.raises(MissingDataError):
         Trunk(TrunkConfig(backbone="resnet18", hidden=16, backbone_weights=str(tmp_path / "none.pth")), 5)

@@ -97,6 +97,21 @@ def copy_tree(src: Path, dst: Path) -> Path:
     return dst
 
 
+def copy_nuscenes_tables(src: Path, root: Path) -> Path:
+    """The nuScenes dataroot `src` at `root`: tables, split file and mask PNGs copied, the
+    map expansions (13 MB, read only for DAC and rasters) linked until a case copies them."""
+    shutil.copytree(src / "v1.0-mini", root / "v1.0-mini")
+    (root / "maps").mkdir()
+    for item in (src / "maps").iterdir():
+        if item.name == "expansion":
+            (root / "maps" / "expansion").symlink_to(item, target_is_directory=True)
+        elif item.is_dir():
+            shutil.copytree(item, root / "maps" / item.name)
+        else:
+            shutil.copy2(item, root / "maps" / item.name)
+    return root
+
+
 @pytest.fixture
 def cli(capsys: pytest.CaptureFixture[str]):
     """`cli(argv)` -> Result."""
