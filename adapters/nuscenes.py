@@ -364,7 +364,7 @@ def _ring(coords: Any, what: str, path: Path) -> NDArrayFloat:
 
 @lru_cache(maxsize=4)
 def load_nuscenes_map(dataroot: Path, map_name: str) -> MapGeometry:
-    """Drivable areas, discretised lane centrelines (1 m) and crossings of one map.
+    """Drivable areas, discretised lane centrelines (1 m), crossings and walkways of one map.
 
     The expansion is checked by `check_map_expansion` before NuScenesMap reads it; anything
     the devkit still refuses is one line naming the file; every vertex of the result is
@@ -382,8 +382,11 @@ def load_nuscenes_map(dataroot: Path, map_name: str) -> MapGeometry:
         lane_tokens = [r["token"] for r in nmap.lane + nmap.lane_connector]
         lanes = nmap.discretize_lanes(lane_tokens, 1.0)
         crossing_shapes = [(r["token"], nmap.extract_polygon(r["polygon_token"])) for r in nmap.ped_crossing]
+        # the layer StaticLayerRasterizer draws third, over crossings (its default layer_names)
+        walkway_shapes = [(r["token"], nmap.extract_polygon(r["polygon_token"])) for r in nmap.walkway]
         areas = [(tok, poly.exterior.coords, [h.coords for h in poly.interiors]) for tok, poly in shapes]
         crossing_rings = [(tok, poly.exterior.coords) for tok, poly in crossing_shapes]
+        walkway_rings = [(tok, poly.exterior.coords) for tok, poly in walkway_shapes]
     except Exception as exc:  # noqa: BLE001 - the devkit and shapely raise many types for bad maps
         message = f"malformed map expansion ({type(exc).__name__}: {exc})".splitlines()[0]
         raise DataFormatError(message, dataset="nuscenes", path=path) from None
@@ -396,5 +399,6 @@ def load_nuscenes_map(dataroot: Path, map_name: str) -> MapGeometry:
             check_coordinates(line, what=f"lane {t}", dataset="nuscenes", path=path)
             centerlines.append(line)
     crossings = tuple(_ring(ext, f"ped_crossing {tok}", path) for tok, ext in crossing_rings)
+    walkways = tuple(_ring(ext, f"walkway {tok}", path) for tok, ext in walkway_rings)
     return MapGeometry(drivable_areas=exteriors, drivable_holes=holes, lane_centerlines=tuple(centerlines),
-                       crossings=crossings)
+                       crossings=crossings, walkways=walkways)

@@ -23,6 +23,7 @@ from bench.schema import Sample
 from bench.validate import dumps_strict
 
 EXIT_USER_ERROR = 2
+EXIT_NOT_REPRODUCED = 1  # `table` on real data: some cell lies outside the paper's tolerance
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -187,6 +188,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if args.method is not None or args.submission is not None:
             raise BenchError("--run scores a trained run; do not combine it with --method or --submission")
         return cmd_eval_run(args)
+    if args.method == "run":
+        raise BenchError("--method run scores a trained run: pass --run DIR instead")
     if (args.method is None) == (args.submission is None):
         raise BenchError("give exactly one of --method, --submission or --run")
     if args.dataset is None:
@@ -227,42 +230,67 @@ def _pairs(items: Sequence[str] | None, flag: str, value: str, known: Sequence[s
 def cmd_table(args: argparse.Namespace) -> int:
     from adapters.synthetic.generate import default_dataroot
     from bench.tables import (
-        DEFAULT_DATASETS,
-        RESULTS_DIR,
+        TABLES,
         build_table,
         check_table_output,
-        compare_to_paper,
         format_rows,
         get_table,
-        read_csv,
+        paper_cells,
+        reproduction_report,
         write_table,
     )
 
+    if args.list:
+        for short, table in TABLES.items():
+            print(f"{short:<10} {table.latex_label:<28} {len(table.rows)} rows on "
+                  f"{', '.join(d.dataset for d in table.datasets)}")
+        return 0
+    if args.name is None:
+        raise BenchError("name a table (see trajset-bench table --list)")
     spec = get_table(args.name)
     known = [d.dataset for d in spec.datasets]
     roots: dict[str, str | None] = dict(_pairs(args.dataroot, "--dataroot", "PATH", known))
     splits = _pairs(args.split, "--split", "SPLIT", known)
-    datasets = args.datasets or [*DEFAULT_DATASETS, *(d for d in roots if d not in DEFAULT_DATASETS)]
+    defaults = spec.default_datasets
+    datasets = args.datasets or [*defaults, *(d for d in roots if d not in defaults)]
     for flag, given in (("--dataroot", roots), ("--split", splits)):
         unused = sorted(set(given) - set(datasets))
         if unused:
             raise BenchError(f"{flag} names {', '.join(unused)}, which --datasets leaves out; add it to --datasets")
     out = args.out / f"{spec.name}.csv"
+    report_path = args.out / f"{spec.name}_vs_paper.csv"
     inputs = [roots.get(d) if roots.get(d) is not None else default_dataroot() for d in datasets]
     check_table_output(out, dataroots=inputs)
-    rows = build_table(spec, datasets, roots, splits, seed=args.seed, progress=sys.stderr.isatty())
+    if roots:
+        check_table_output(report_path, dataroots=inputs)
+    rows_wanted = None
+    if args.methods:
+        known_methods = sorted({r.method for r in spec.rows})
+        unknown = sorted(set(args.methods) - set(known_methods))
+        if unknown:
+            raise BenchError(f"--methods {', '.join(unknown)}: not in table {args.name}; its methods: "
+                             f"{', '.join(known_methods)}")
+        rows_wanted = [r for r in spec.rows if r.method in args.methods]
+    rows = build_table(spec, datasets, roots, splits, seed=args.seed, progress=sys.stderr.isatty(),
+                       profile=args.profile, store=args.runs, rows=rows_wanted)
     text = format_rows(spec, rows)
     write_table(out, text)
     sys.stdout.write(text)
     print(f"wrote {out}", file=sys.stderr)
-    if roots:
-        import csv
-        import io
+    if not roots:
+        return 0
+    import csv
+    import io
 
-        problems = compare_to_paper(list(csv.DictReader(io.StringIO(text))), read_csv(RESULTS_DIR / "paper" / f"{spec.name}.csv"), spec)
-        for p in problems:
-            print(f"differs from the paper: {p}", file=sys.stderr)
-    return 0
+    cells = paper_cells(list(csv.DictReader(io.StringIO(text))), spec)
+    write_table(report_path, reproduction_report(cells))
+    outside = [c for c in cells if not c.within]
+    for c in outside:
+        print(f"differs from the paper: {c.label} / {c.dataset} {c.column}: ours {c.ours:.3f}, paper {c.paper:g} "
+              f"(tolerance {c.tolerance:g})", file=sys.stderr)
+    print(f"wrote {report_path}: {len(cells) - len(outside)} of {len(cells)} cells reproduce the paper",
+          file=sys.stderr)
+    return EXIT_NOT_REPRODUCED if outside else 0
 
 
 def nth_sample(adapter: Any, index: int) -> Sample:
@@ -331,12 +359,12 @@ def cmd_sets_build(args: argparse.Namespace) -> int:
 
             try:
                 ts = build_trajectory_set(samples, adapter.protocol, dataset=adapter.name, epsilon_m=args.epsilon,
-                                          size=args.size, method=args.method, max_samples=args.max_samples,
+                                          size=args.size, method=args.method, pool=args.pool, max_samples=args.max_samples,
                                           seed=args.seed, progress=cover_bar.update, on_total=set_total)
             except ValueError as exc:
                 raise BenchError(str(exc), dataset=adapter.name) from None
     save_trajectory_set(ts, args.out)
-    print(f"wrote {args.out}: {ts.size} trajectories ({ts.method}, epsilon {ts.epsilon_m} m) from {ts.source_samples} "
+    print(f"wrote {args.out}: {ts.size} trajectories ({ts.method}, pool {ts.pool}, epsilon {ts.epsilon_m} m) from {ts.source_samples} "
           f"{adapter.name}/{adapter.split} futures, {ts.future_steps} steps at {ts.hz:g} Hz, "
           f"{time.perf_counter() - start:.1f} s")
     return 0
@@ -347,7 +375,7 @@ def cmd_sets_info(args: argparse.Namespace) -> int:
 
     ts = load_trajectory_set(args.file)
     info: dict[str, Any] = {"file": str(args.file), "size": ts.size, "epsilon_m": ts.epsilon_m, "method": ts.method,
-                            "dataset": ts.dataset, "protocol": ts.protocol, "hz": ts.hz, "future_steps": ts.future_steps,
+                            "pool": ts.pool, "dataset": ts.dataset, "protocol": ts.protocol, "hz": ts.hz, "future_steps": ts.future_steps,
                             "horizon_s": ts.horizon_s, "source_samples": ts.source_samples, "seed": ts.seed,
                             "coverage": ts.extra.get("coverage")}
     if args.dataset is not None:
@@ -443,8 +471,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=SEED, default=None, help="override the seed")
     tr.add_argument("--workers", type=_int_at_least(0), default=None, help="DataLoader worker processes")
     tr.add_argument("--train-fraction", type=FRACTION, default=None, help="train on a nested seeded fraction of the split")
-    tr.add_argument("--backbone-weights", default=None,
-                    help="local torchvision state dict for the ResNet backbone (default: seeded random init)")
+    tr.add_argument("--backbone-weights", default=None, metavar="imagenet|none|FILE",
+                    help="initial ResNet backbone weights: imagenet (torchvision's IMAGENET1K_V1 from the torch hub "
+                         "cache, $TORCH_HOME/hub/checkpoints; downloaded once when online), none (seeded random init) "
+                         "or a local state-dict FILE (default: the config's; imagenet for the *_paper_* configs, none "
+                         "for the CPU configs)")
     tr.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     tr.set_defaults(func=cmd_train)
 
@@ -473,6 +504,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fixed-size set (MultiPath's 16 / 64 anchors): greedy truncated at the bisected epsilon, "
                             "or k-means with --method kmeans")
     build.add_argument("--method", choices=("greedy", "kmeans"), default="greedy", help="construction (default greedy)")
+    build.add_argument("--pool", choices=("uncovered", "all"), default="uncovered",
+                       help="greedy candidate pool: only still-uncovered trajectories (default, as every set so far) "
+                            "or all trajectories (the textbook greedy set cover)")
     build.add_argument("--max-samples", type=POSITIVE_INT, default=None,
                        help="use a seeded random subset of this many futures (the paper: 60,000 on Argoverse)")
     build.add_argument("--seed", type=SEED, default=0, help="shuffle / subset / k-means seed (default 0)")
@@ -497,9 +531,20 @@ def build_parser() -> argparse.ArgumentParser:
     fb.set_defaults(func=cmd_features_build)
 
     table = sub.add_parser("table", help="regenerate a paper table as CSV")
-    table.add_argument("name", choices=("main",), help="which table (main = tab:main-results)")
+    table.add_argument("name", nargs="?", choices=("main", "wce", "residuals", "test"),
+                       help="which table: main (tab:main-results), wce (tab:modified-cross-entropy-loss), residuals "
+                            "(tab:residuals), test (tab:argoverse-leaderboard, on val); see --list")
+    table.add_argument("--list", action="store_true", help="list the tables and exit")
+    table.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                       help="compute only the rows of these methods (e.g. cv physics_oracle: no training)")
+    table.add_argument("--profile", choices=("embedded", "paper"), default="embedded",
+                       help="training configs of the learned rows: embedded = the CPU configs, 10 epochs (default); "
+                            "paper = the paper's (ResNet-50, 400x400, 20 epochs)")
+    table.add_argument("--runs", type=Path, default=None,
+                       help="run store for the learned rows (default $TRAJSET_BENCH_RUNS or $TRAJSET_BENCH_CACHE/runs); "
+                            "a model is trained once and found again")
     table.add_argument("--datasets", nargs="+", choices=("argoverse1", "nuscenes", "argoverse2"), default=None,
-                       help="dataset blocks to compute (default: argoverse1 nuscenes)")
+                       help="dataset blocks to compute (default: the table's own, argoverse1 nuscenes for main)")
     table.add_argument("--dataroot", action="append", metavar="DATASET=PATH",
                        help="real data for a block (repeatable); blocks without one use the embedded dataset")
     table.add_argument("--split", action="append", metavar="DATASET=SPLIT", help="override a block's split (repeatable)")

@@ -32,7 +32,7 @@ from bench.trajsets import TrajectorySet
 from bench.typing import NDArrayAny
 from bench.validate import dumps_strict
 
-CACHE_FORMAT: Final = 1
+CACHE_FORMAT: Final = 2  # 2: lanes stop at the devkit's 50 m square, walkways drawn
 
 
 def build_feature_cache(

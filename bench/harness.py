@@ -8,7 +8,7 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from bench.errors import (
     NonFiniteError,
     SubmissionError,
 )
+from bench.method import Method
 from bench.metrics import DEFAULT_KS, per_sample_dac, per_sample_displacement
 from bench.registry import get_dataset, get_method
 from bench.schema import MapRef, Sample
@@ -245,6 +246,16 @@ def check_method_output(
                              f"{bad[1]} for sample {keys[bad[0]]}; refusing to score it", dataset=dataset)
 
 
+def make_method(adapter: Any, method_name: str, *, seed: int = 0, options: dict[str, Any] | None = None) -> Method:
+    """The registered method `method_name` for `adapter`'s protocol; a method that draws
+    rasters (`needs_maps`, a trained run) gets the adapter's map loader."""
+    cls = get_method(method_name)
+    kwargs = dict(options or {})
+    if getattr(cls, "needs_maps", False):
+        kwargs.setdefault("map_loader", adapter.load_map)
+    return cast(Method, cls(adapter.protocol, seed=seed, **kwargs))
+
+
 def evaluate_method(
     adapter: Any,
     method_name: str,
@@ -261,7 +272,7 @@ def evaluate_method(
     `dac`: `auto` adds DAC_k when the split has maps, `on` requires them, `off` skips DAC.
     """
     start = time.perf_counter()
-    method = get_method(method_name)(adapter.protocol, seed=seed, **(method_options or {}))
+    method = make_method(adapter, method_name, seed=seed, options=method_options)
     chunks, n = [], 0
     with_dac: bool | None = None
     for batch in _progress(batched(iter(adapter), BATCH_SIZE), None, f"{adapter.name}/{method_name}", progress):

@@ -96,10 +96,16 @@ def _check_probabilities(probabilities: NDArrayFloat, mode_valid: NDArrayBool | 
     return probs
 
 
+def _order(probs: NDArrayFloat, mode_valid: NDArrayBool | None) -> NDArrayInt:
+    """(B, K) mode indices from most to least likely (column i: the mode of rank i), stable
+    among ties, invalid modes last; on checked inputs."""
+    ranked = np.where(mode_valid, probs, -np.inf) if mode_valid is not None else probs
+    return np.argsort(-ranked, axis=1, kind="stable")
+
+
 def _rank(probs: NDArrayFloat, mode_valid: NDArrayBool | None) -> NDArrayInt:
     """`rank_modes` on checked inputs."""
-    ranked = np.where(mode_valid, probs, -np.inf) if mode_valid is not None else probs
-    order = np.argsort(-ranked, axis=1, kind="stable")
+    order = _order(probs, mode_valid)
     ranks = np.empty_like(order)
     np.put_along_axis(ranks, order, np.broadcast_to(np.arange(order.shape[1]), order.shape), axis=1)
     return ranks.astype(np.int64)
@@ -374,3 +380,65 @@ def dac_by_rank(
     on = (valid_by_rank & ~off_by_rank).sum(0)
     r = min(max_rank, int(np.count_nonzero(count)))
     return np.asarray(on[:r] / count[:r], dtype=np.float64)
+
+
+def mean_distance_key(k: int) -> str:
+    """The result key of `mean_distance_between_modes` at k: `top{k}_mean_distance` (metres)."""
+    _check_k(k)
+    return f"top{k}_mean_distance"
+
+
+def per_sample_mean_distance_between_modes(
+    trajectories: NDArrayFloat, probabilities: NDArrayFloat, k: int = 5, mode_valid: NDArrayBool | None = None
+) -> NDArrayFloat:
+    """(B,) mean distance between the top-k modes of each sample, metres ("clumping", Tab. 1).
+
+    The paper's WCE table (tab:modified-cross-entropy-loss) reports "Mean dist. between
+    modes", and its text says "we explored this hypothesis by computing the mean distance
+    between predicted trajectories"; it gives no formula. The definition here (SPEC §6,
+    [rec]; the issue's "the mean distance between the top-5 modes"):
+
+    - the distance between two modes a and b is their mean pointwise Euclidean distance
+      (1/T) Σ_t ‖a_t − b_t‖, the ADE between them and the paper's "Mean ℓ2" distance D;
+    - the top-k modes are the k most probable valid modes (stable descending sort, so a tie
+      goes to the lower mode index, as for minADE_k); a sample with fewer than k valid
+      modes uses all of them, as the other top-k metrics do;
+    - the value is the mean of that distance over the n(n − 1)/2 unordered pairs of distinct
+      modes among those n = min(k, #valid modes) modes;
+    - a sample with a single valid mode has no pair; its value is defined as 0.0 m (its
+      modes do not spread at all), never NaN, so single-mode methods score 0.
+
+    Predictions are in one frame per sample (agent or global; distances do not depend on
+    which). Args as `displacement_metrics`: trajectories (B, K, T, 2), probabilities (B, K)
+    (only their order matters), mode_valid (B, K) for padded batches (padded modes may hold
+    anything). Raises `NonFiniteError` for a NaN, an infinity or a coordinate beyond
+    `MAX_ABS_COORD_M` in a valid mode, or a non-finite probability of a valid mode.
+    """
+    _check_k(k)
+    pred = np.asarray(trajectories, dtype=np.float64)
+    if pred.ndim != 4 or pred.shape[-1] != 2 or pred.shape[1] == 0 or pred.shape[2] == 0:
+        raise ValueError(f"expected trajectories (B, K, T, 2) with K, T >= 1, got {pred.shape}")
+    probs = np.asarray(probabilities, dtype=np.float64)
+    if probs.shape != pred.shape[:2]:
+        raise ValueError(f"expected probabilities {pred.shape[:2]}, got {probs.shape}")
+    valid = _mode_mask(mode_valid, probs.shape)
+    _require_coordinates("trajectories", pred, valid)
+    n = min(k, pred.shape[1])
+    top = _order(_check_probabilities(probs, valid), valid)[:, :n]  # (B, n) the n most likely modes
+    top_pred = np.take_along_axis(pred, top[:, :, None, None], axis=1)  # (B, n, T, 2)
+    top_valid = np.ones(top.shape, dtype=bool) if valid is None else np.take_along_axis(valid, top, axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):  # padded modes may hold NaN or inf; masked below
+        dist = np.linalg.norm(top_pred[:, :, None] - top_pred[:, None], axis=-1).mean(-1)  # (B, n, n)
+    pairs = np.triu(np.ones((n, n), dtype=bool), 1) & top_valid[:, :, None] & top_valid[:, None]
+    count = pairs.sum((1, 2))
+    total = np.where(pairs, dist, 0.0).sum((1, 2))  # where, not a product: 0 * NaN would be NaN
+    return np.asarray(np.where(count > 0, total / np.maximum(count, 1), 0.0), dtype=np.float64)
+
+
+def mean_distance_between_modes(
+    trajectories: NDArrayFloat, probabilities: NDArrayFloat, k: int = 5, mode_valid: NDArrayBool | None = None
+) -> float:
+    """`per_sample_mean_distance_between_modes` averaged over the batch (at least one sample),
+    metres; the paper's "Mean dist. between modes" at k = 5, key `mean_distance_key(k)`."""
+    _require_samples(np.asarray(trajectories).shape[0])
+    return float(np.mean(per_sample_mean_distance_between_modes(trajectories, probabilities, k, mode_valid)))

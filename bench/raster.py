@@ -3,10 +3,26 @@
 Geometry (SPEC 2.3, 8.1): RGB uint8, agent heading up; an agent-frame point (x, y) metres
 (x right, y forward) lands at row = agent_row - y / res, col = agent_col + x / res, so the
 paper's default (0.25 m/px, 400 x 400, agent at row 320, col 200) sees 80 m ahead, 20 m
-behind and 50 m to each side. Layers, each overwriting the previous where it is drawn:
-drivable area, pedestrian crossings, lane centrelines coloured by direction relative to the
-agent (HSV hue = (wrap(yaw_agent - yaw_lane) + pi) / 2 pi, full saturation and value),
-the other agents' boxes with their history, then the target agent (red) on top.
+behind and 50 m to each side. Layers, each overwriting the previous where it is drawn, in
+nuscenes-devkit's order (StaticLayerRasterizer, then AgentBoxesWithFadedHistory): drivable
+area, pedestrian crossings, walkways (nuScenes only: Argoverse maps have none), lane
+centrelines coloured by direction relative to the agent (HSV hue = (wrap(yaw_agent -
+yaw_lane) + pi) / 2 pi, full saturation and value), every other agent's boxes on every
+history frame it was observed in (present at the present frame or not), then the target
+agent (red) on top.
+
+Lanes stop where the devkit's do: it draws the lanes and lane connectors that meet the
+axis-aligned (north-up, global) square of half-side 50 m around the agent (`radius=50` in
+`StaticLayerRasterizer.make_representation`), each one whole, so with the paper's 80 m
+ahead the far part of the image has drivable area but no lanes (`lane_radius_m`).
+
+Where this still differs from the devkit (measured in tests/test_raster.py): a lane is
+selected when its centreline meets the square, the devkit tests the lane polygon (up to half
+a lane width wider); lane hue comes from the segment direction in 1.45-degree bins, the
+devkit's from each discretised pose's yaw; the devkit draws lanes north-up, 5 px at any
+resolution, and rotates them bilinearly (soft edges), ours are drawn in the output frame
+`lane_thickness_px` wide (2 in the paper preset); walkway holes are not cut out; the target
+is drawn last, the devkit draws it in its history order, so a neighbour may cover it there.
 
 History fading: each agent's observed boxes are drawn oldest first, the i-th of n with its
 colour's HSV saturation (`saturation`, the paper's wording, default) or value (`value`,
@@ -26,7 +42,14 @@ import numpy as np
 from bench.categories import agent_class
 from bench.errors import MissingMapError, UnknownNameError
 from bench.geometry import wrap_angle
-from bench.mapcanvas import LABEL_CROSSING, LABEL_DRIVABLE, LANE_LABEL0, MapCanvas, lane_bin_yaws
+from bench.mapcanvas import (
+    LABEL_CROSSING,
+    LABEL_DRIVABLE,
+    LABEL_WALKWAY,
+    LANE_LABEL0,
+    MapCanvas,
+    lane_bin_yaws,
+)
 from bench.schema import MapGeometry, MapRef, Sample
 from bench.typing import NDArrayAny, NDArrayFloat
 
@@ -34,6 +57,7 @@ RGB = tuple[int, int, int]
 COLOURS: Final[dict[str, RGB]] = {  # nuscenes-devkit defaults (SPEC 2.3)
     "drivable": (255, 255, 255),
     "crossing": (119, 136, 153),
+    "walkway": (0, 0, 255),
     "vehicle": (255, 255, 0),
     "object": (204, 0, 204),
     "human": (255, 153, 51),
@@ -53,6 +77,9 @@ class RasterConfig:
         fade: `saturation` (paper) or `value` (nuscenes-devkit).
         fade_floor: the oldest box's saturation / value factor.
         lane_thickness_px: centreline width.
+        lane_radius_m: half-side, metres, of the north-up square around the agent whose lanes
+            are drawn (each lane that meets it, whole); 50 is nuscenes-devkit's `radius`;
+            None draws every lane to the image edge.
         draw_map, draw_agents: layer switches (map-only rasters for pretraining have no agents).
     """
 
@@ -65,6 +92,7 @@ class RasterConfig:
     fade: Literal["saturation", "value"] = "saturation"
     fade_floor: float = 0.4
     lane_thickness_px: int = 2
+    lane_radius_m: float | None = 50.0
     draw_map: bool = True
     draw_agents: bool = True
 
@@ -73,6 +101,8 @@ class RasterConfig:
             raise ValueError(f"RasterConfig: resolution and size must be positive, got {self}")
         if self.fade not in ("saturation", "value"):
             raise ValueError(f"RasterConfig.fade: expected 'saturation' or 'value', got {self.fade!r}")
+        if self.lane_radius_m is not None and not self.lane_radius_m > 0:
+            raise ValueError(f"RasterConfig.lane_radius_m: expected a positive distance or None, got {self.lane_radius_m}")
 
     @property
     def extent_m(self) -> dict[str, float]:
@@ -133,6 +163,7 @@ def _lane_lut(agent_yaw: float) -> NDArrayAny:
     lut = np.zeros((256, 3), np.uint8)
     lut[LABEL_DRIVABLE] = COLOURS["drivable"]
     lut[LABEL_CROSSING] = COLOURS["crossing"]
+    lut[LABEL_WALKWAY] = COLOURS["walkway"]
     hue = (wrap_angle(agent_yaw - lane_bin_yaws()) + np.pi) / (2 * np.pi)
     # HSV(h, 1, 1) to RGB, vectorised
     h6 = (hue % 1.0) * 6.0
@@ -161,8 +192,7 @@ class Rasterizer:
         if ref not in self._canvases:
             if self._load_map is None:
                 raise ValueError("Rasterizer: a map loader is needed to draw map layers")
-            self._canvases[ref] = MapCanvas(self._load_map(ref), self.config.resolution_m,
-                                            lane_thickness_px=self.config.lane_thickness_px)
+            self._canvases[ref] = MapCanvas(self._load_map(ref), self.config.resolution_m)
         return self._canvases[ref]
 
     def pixel_to_global(self, sample: Sample) -> NDArrayFloat:
@@ -198,8 +228,47 @@ class Rasterizer:
         region = canvas.region(col0, row0, col1 - col0 + 1, row1 - row0 + 1)
         local = a.copy()
         local[:, 2] -= (col0, row0)
-        return np.asarray(cv2.warpAffine(region, local, (c.width_px, c.height_px),
-                                         flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=(0,)))
+        labels = np.asarray(cv2.warpAffine(region, local, (c.width_px, c.height_px),
+                                           flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderValue=(0,)))
+        lanes = self.lane_labels(sample, canvas, (corners.min(0) * c.resolution_m, corners.max(0) * c.resolution_m))
+        cv2.copyTo(lanes, lanes, labels)  # lanes over the polygon layers, as the devkit
+        return labels
+
+    def lane_labels(self, sample: Sample, canvas: MapCanvas, view: tuple[NDArrayFloat, NDArrayFloat]) -> NDArrayAny:
+        """(H, W) uint8: `LANE_LABEL0 + direction bin` on the lanes the devkit would draw, else 0.
+
+        The lanes meeting the north-up square of half-side `lane_radius_m` around the agent
+        (every lane with None), each whole, among those whose box meets `view` (global
+        (lo, hi) metres of the output). Each is drawn 1 px wide and then grey-dilated by a
+        disc of the diameter OpenCV gives a line of thickness t (2 * ((t + 1) // 2) + 1 px),
+        which is the thick line with round caps that cv2.line draws, at a fraction of the
+        cost; where two lanes' discs overlap the higher bin wins (the devkit: the lane drawn
+        last).
+        """
+        import cv2
+
+        c = self.config
+        out = np.zeros((c.height_px, c.width_px), np.uint8)
+        if canvas.lane_count == 0:
+            return out
+        pad = (c.lane_thickness_px + 1) * c.resolution_m  # a lane just outside still has pixels inside
+        lanes = canvas.lanes_meeting_box(view[0] - pad, view[1] + pad)
+        if c.lane_radius_m is not None:
+            lanes = canvas.lanes_meeting_square(sample.present_xy, c.lane_radius_m, among=lanes)
+        points, lengths, bins = canvas.lane_runs(lanes)
+        if not len(points):
+            return out
+        pts = np.round(self.agent_to_pixel(sample.to_agent(points)) * 16).astype(np.int32)  # 4 fractional bits
+        ends = np.cumsum(lengths).tolist()
+        runs = [pts[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]  # np.split is slower
+        starts = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
+        for lo, hi in zip(starts, np.r_[starts[1:], len(bins)], strict=True):
+            cv2.polylines(out, runs[lo:hi], False, (int(LANE_LABEL0 + bins[lo]),), thickness=1, lineType=cv2.LINE_8,
+                          shift=4)
+        if c.lane_thickness_px > 1:
+            d = 2 * ((c.lane_thickness_px + 1) // 2) + 1
+            return np.asarray(cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))))
+        return out
 
     def render(self, sample: Sample) -> NDArrayAny:
         """(H, W, 3) uint8 RGB raster of `sample`."""
@@ -217,7 +286,12 @@ class Rasterizer:
         return image
 
     def draw_agents(self, image: NDArrayAny, sample: Sample) -> None:
-        """Draw every neighbour's and then the target's observed boxes, oldest first, in place."""
+        """Draw every neighbour's and then the target's observed boxes, oldest first, in place.
+
+        A neighbour is drawn on each history frame `neighbour_valid` marks, whether or not it
+        is observed at the present frame (the devkit draws every annotation of the history
+        window); its fade runs over the frames it was observed in, as `fade_color` does.
+        """
         import cv2
 
         c = self.config

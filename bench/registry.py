@@ -21,6 +21,8 @@ DATASETS: Final[dict[str, str]] = {
 METHODS: Final[dict[str, str]] = {
     "cv": "baselines.constant_velocity:ConstantVelocity",
     "physics_oracle": "baselines.physics_oracle:PhysicsOracle",
+    # a finished run (option run_dir=...): any learned method, under the same contract
+    "run": "methods.trained:TrainedMethod",
 }
 
 

@@ -54,15 +54,18 @@ class MapGeometry:
             gives that union.
         lane_centerlines: polylines, each (L, 2), ordered in the driving direction.
         crossings: pedestrian-crossing polygons, each (P, 2).
+        walkways: walkway (sidewalk) polygons, each (P, 2), exterior ring (not closed);
+            nuScenes' `walkway` layer; empty for datasets without one (Argoverse 1 and 2).
     """
 
     drivable_areas: tuple[NDArrayFloat, ...] = ()
     lane_centerlines: tuple[NDArrayFloat, ...] = ()
     crossings: tuple[NDArrayFloat, ...] = ()
     drivable_holes: tuple[tuple[NDArrayFloat, ...], ...] = ()
+    walkways: tuple[NDArrayFloat, ...] = ()
 
     def __post_init__(self) -> None:
-        for name in ("drivable_areas", "lane_centerlines", "crossings"):
+        for name in ("drivable_areas", "lane_centerlines", "crossings", "walkways"):
             arrays = tuple(
                 _frozen(a, np.float64, (None, 2), f"MapGeometry.{name}[{i}]")
                 for i, a in enumerate(getattr(self, name))
@@ -84,7 +87,7 @@ class MapGeometry:
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(x_min, y_min, x_max, y_max) over every vertex, metres; raises on an empty map."""
-        arrays = [a for name in ("drivable_areas", "lane_centerlines", "crossings") for a in getattr(self, name)]
+        arrays = [a for name in ("drivable_areas", "lane_centerlines", "crossings", "walkways") for a in getattr(self, name)]
         if not arrays:
             raise ValueError("MapGeometry.bounds: the map has no geometry")
         pts = np.concatenate(arrays)

@@ -11,13 +11,16 @@ import csv
 import io
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final, Literal
 
 from bench.atomic import write_text_atomic
 from bench.errors import DataFormatError, MissingDataError, OutputError, UnknownNameError
 from bench.outputs import check_not_dataroot, check_output_file, read_marker, write_marker
+
+if TYPE_CHECKING:
+    from bench.train_config import TrainConfig
 
 
 def _results_dir() -> Path:
@@ -52,49 +55,169 @@ class DatasetColumn:
 
 
 @dataclass(frozen=True)
+class Row:
+    """One row of a table.
+
+    Attributes:
+        label: the row label as the paper prints it.
+        method: a registered name: a baseline (`bench.registry.METHODS`) is run as it is; a
+            learned method (`bench.registry.LEARNED`) is trained through the run store from
+            the profile's base config with `params` applied.
+        params: config overrides (field, value) for a learned row.
+        set_param: how the paper tells rows of one method apart (`eps=2`, `size=16`), '' if none.
+    """
+
+    label: str
+    method: str
+    params: tuple[tuple[str, Any], ...] = ()
+    set_param: str = ""
+
+
+@dataclass(frozen=True)
 class TableSpec:
-    """A paper table: which methods, on which datasets, with which metrics.
+    """A paper table: which rows, on which datasets, with which metrics and tolerances.
 
     Attributes:
         name: CSV stem (`table_main`).
         latex_label: the table's label in the paper source.
-        rows: (paper row label, registered method name) pairs that are computed.
+        rows: the computed rows.
         datasets: dataset blocks.
         metrics: CSV column -> harness metric key.
         flavour: metric flavour (README, "Metric definitions").
+        tolerance: per CSV column, the largest difference from the golden copy accepted for
+            baseline rows (deterministic numpy) and learned rows (`learned_tolerance`: trained
+            models agree bit for bit on one platform, not across BLAS builds).
     """
 
     name: str
     latex_label: str
-    rows: tuple[tuple[str, str], ...]
+    rows: tuple[Row, ...]
     datasets: tuple[DatasetColumn, ...]
     metrics: tuple[tuple[str, str], ...]
     flavour: str = "paper"
+    tolerance: tuple[tuple[str, float], ...] = ()
+    learned_tolerance: tuple[tuple[str, float], ...] = ()
+    ks: tuple[int, ...] = (1, 5, 10)
+    default_datasets: tuple[str, ...] = ("argoverse1", "nuscenes")
 
+
+def _eps(value: float) -> Row:
+    return Row(f"CoverNet (eps = {value:g} m)", "covernet", (("set_epsilon_m", value), ("set_size", None)), f"eps={value:g}")
+
+
+def _multipath(size: int | None = None, eps: float | None = None) -> Row:
+    tag = f"size={size}" if size is not None else f"eps={eps:g}"
+    label = f"MultiPath ({size} anchors)" if size is not None else f"MultiPath (eps = {eps:g} m)"
+    return Row(label, "multipath", (("set_size", size), ("set_epsilon_m", eps)), tag)
+
+
+def _tolerances(columns: Sequence[str], metres: float, rate: float) -> tuple[tuple[str, float], ...]:
+    """Per-column tolerances: `rate` for miss rates and DAC, `metres` for the rest; exact counts."""
+    return (*((c, rate if c.startswith(("MR", "DAC")) else metres) for c in columns), ("samples", 0.0))
+
+
+_MAIN_METRICS: Final = (("minADE1", "minADE_1"), ("minADE5", "minADE_5"), ("minADE10", "minADE_10"),
+                        ("MR5_2m", "MissRate_5_2"), ("minFDE1", "minFDE_1"))
+# Baselines are deterministic numpy: float noise only. Trained models agree bit for bit on
+# one platform; across BLAS builds their float sums differ and training drifts a little.
+_BASELINE_TOL: Final = 1e-3
+_LEARNED_TOL_M: Final = 0.05
+_LEARNED_TOL_RATE: Final = 0.03
 
 MAIN: Final = TableSpec(
     name="table_main",
     latex_label="tab:main-results",
-    rows=(("Constant velocity", "cv"), ("Physics oracle", "physics_oracle")),
+    rows=(
+        Row("Constant velocity", "cv"),
+        Row("Physics oracle", "physics_oracle"),
+        Row("MTP", "mtp"),
+        _multipath(size=16), _multipath(size=64), _multipath(eps=3.0), _multipath(eps=2.0),
+        _eps(3.0), _eps(2.0), _eps(1.0),
+    ),
     datasets=(
         DatasetColumn("argoverse1", "av", "val", "val"),
         DatasetColumn("nuscenes", "ns", "mini_val", "val"),
         DatasetColumn("argoverse2", "", "val", "val"),
     ),
-    metrics=(("minADE1", "minADE_1"), ("minADE5", "minADE_5"), ("minADE10", "minADE_10"),
-             ("MR5_2m", "MissRate_5_2"), ("minFDE1", "minFDE_1")),
+    metrics=_MAIN_METRICS,
+    tolerance=_tolerances([c for c, _ in _MAIN_METRICS], _BASELINE_TOL, _BASELINE_TOL),
+    learned_tolerance=(*_tolerances([c for c, _ in _MAIN_METRICS], _LEARNED_TOL_M, _LEARNED_TOL_RATE), ("set_size", 0.0)),
 )
-TABLES: Final = {MAIN.name.removeprefix("table_"): MAIN}
-DEFAULT_DATASETS: Final = ("argoverse1", "nuscenes")
 
-# Embedded golden copy: the same code and seed must give the same numbers up to float
-# noise across platforms.
-EMBEDDED_TOLERANCE: Final = {"minADE1": 1e-3, "minADE5": 1e-3, "minADE10": 1e-3, "MR5_2m": 1e-3, "minFDE1": 1e-3, "samples": 0}
-# Real data against the paper: our split sizes, heading / kinematics estimates and the
-# paper's unpublished details differ, so only agreement in size is expected (metres / rate).
-PAPER_TOLERANCE: Final = {"minADE1": 0.6, "minADE5": 0.6, "minADE10": 0.6, "MR5_2m": 0.12}
+
+def _wce(label: str, weighting: str, tag: str, **extra: Any) -> Row:
+    params = (("set_epsilon_m", 1.0), ("set_size", None), ("ce_weighting", weighting), *extra.items())
+    return Row(label, "covernet", params, tag)
+
+
+_WCE_METRICS: Final = (("minADE1", "minADE_1"), ("minADE5", "minADE_5"), ("MR5_2m", "MissRate_5_2"),
+                       ("meandist5", "top5_mean_distance"))
+WCE: Final = TableSpec(
+    name="table_wce",
+    latex_label="tab:modified-cross-entropy-loss",
+    rows=(
+        _wce("CE", "none", "none"),
+        *(_wce("Max l2 WCE", "wce_max", f"wce_max tau={t:g}", wce_tau_m=t) for t in (2.0, 3.0, 1000.0)),
+        *(_wce("Mean l2 WCE", "wce_mean", f"wce_mean tau={t:g}", wce_tau_m=t) for t in (2.0, 3.0, 1000.0)),
+        _wce("Avoid Nearby WCE", "avoid_nearby", "avoid_nearby radius=2", avoid_radius_m=2.0),
+    ),
+    datasets=(DatasetColumn("argoverse1", "av", "val", "val"),),
+    metrics=_WCE_METRICS,
+    learned_tolerance=_tolerances([c for c, _ in _WCE_METRICS], _LEARNED_TOL_M, _LEARNED_TOL_RATE),
+    default_datasets=("argoverse1",),
+)
+
+_RESIDUAL_METRICS: Final = (("residual_l1", "residual_l1"), ("residual_linf", "residual_linf"),
+                            ("minADE5", "minADE_5"))
+RESIDUALS: Final = TableSpec(
+    name="table_residuals",
+    latex_label="tab:residuals",
+    rows=(_multipath(size=16), _multipath(size=64), _multipath(eps=3.0), _multipath(eps=2.0)),
+    datasets=(DatasetColumn("argoverse1", "av", "val", "val"),),
+    metrics=_RESIDUAL_METRICS,
+    learned_tolerance=(*_tolerances([c for c, _ in _RESIDUAL_METRICS], _LEARNED_TOL_M, _LEARNED_TOL_RATE),
+                       ("set_size", 0.0)),
+    default_datasets=("argoverse1",),
+)
+
+_TEST_METRICS: Final = (("minADE1", "minADE_1"), ("minADE6", "minADE_6"), ("minFDE6", "minFDE_6"),
+                        ("MR6_2m", "MissRate_6_2"))
+TEST: Final = TableSpec(
+    name="table_test",
+    latex_label="tab:argoverse-leaderboard",
+    rows=(Row("CV (val, not test)", "cv"),
+          Row("MultiPath* (val, not test)", "multipath", (("set_epsilon_m", 2.0), ("set_size", None)), "eps=2"),
+          Row("CoverNet* (val, not test)", "covernet", (("set_epsilon_m", 2.0), ("set_size", None)), "eps=2")),
+    datasets=(DatasetColumn("argoverse1", "av", "val", "val"),),
+    metrics=_TEST_METRICS,
+    flavour="argoverse1",
+    ks=(1, 6),
+    tolerance=_tolerances([c for c, _ in _TEST_METRICS], _BASELINE_TOL, _BASELINE_TOL),
+    learned_tolerance=(*_tolerances([c for c, _ in _TEST_METRICS], _LEARNED_TOL_M, _LEARNED_TOL_RATE),
+                       ("set_size", 0.0)),
+    default_datasets=("argoverse1",),
+)
+TABLES: Final = {spec.name.removeprefix("table_"): spec for spec in (MAIN, WCE, RESIDUALS, TEST)}
+DEFAULT_DATASETS: Final = ("argoverse1", "nuscenes")
+Profile = Literal["embedded", "paper"]
+# The embedded profile trains the CPU configs (0.5 m/px 200 x 200, small CNN, Adam) for
+# fewer epochs than the paper's 20, so the whole main table trains in minutes on 2 cores.
+EMBEDDED_EPOCHS: Final = 10
+
+# Real data against the paper, cell by cell: tight enough to tell adjacent rows apart (the
+# main table's neighbouring rows differ by 0.03 to 0.2 m in minADE_5 and 0.01 to 0.1 in the
+# miss rate), so a reproduction within it says which row is which.
+PAPER_TOLERANCE_M: Final = 0.05
+PAPER_TOLERANCE_RATE: Final = 0.02
+
+
+def paper_tolerance(column: str) -> float:
+    """The reproduction tolerance of a CSV column: rates and DAC vs. metres."""
+    return PAPER_TOLERANCE_RATE if column.startswith(("MR", "DAC")) else PAPER_TOLERANCE_M
 
 COLUMNS: Final = ("table", "label", "method", "dataset", "split", "protocol", "data", "flavour", "seed", "samples")
+EXTRA_COLUMNS: Final = ("set_param", "set_size")
+PROVENANCE_COLUMNS: Final = ("code_version", "git_sha", "config_hash", "run_key")
 
 
 def get_table(name: str) -> TableSpec:
@@ -105,6 +228,31 @@ def get_table(name: str) -> TableSpec:
         raise UnknownNameError(f"unknown table {name!r}; known: {', '.join(TABLES)}") from None
 
 
+def row_config(row: Row, dataset: str, profile: Profile = "embedded", seed: int = 0) -> TrainConfig:
+    """The training config of a learned row: the profile's base for the row's method on
+    `dataset`, with the row's parameters."""
+    from bench.train_config import NAMED_CONFIGS
+
+    if profile == "embedded":
+        base = replace(NAMED_CONFIGS[f"{row.method}_cpu"], epochs=EMBEDDED_EPOCHS)
+    else:
+        paper = NAMED_CONFIGS["covernet_paper_argoverse_eps2"]
+        overrides: dict[str, Any] = {"method": row.method,
+                                     "set_max_samples": paper.set_max_samples if dataset == "argoverse1" else None}
+        if dataset == "nuscenes":
+            overrides.update(train_split="train", val_split="val")
+        base = replace(paper, **overrides)
+    name = f"{row.method}-{row.set_param or 'default'}-{profile}".replace("=", "")
+    fields: dict[str, Any] = {"name": name, "dataset": dataset, "seed": seed, **dict(row.params)}
+    return replace(base, **fields)
+
+
+def _provenance_fields() -> dict[str, Any]:
+    from bench.provenance import code_version, git_sha
+
+    return {"code_version": code_version(), "git_sha": git_sha() or ""}
+
+
 def build_table(
     spec: TableSpec,
     datasets: Sequence[str],
@@ -113,9 +261,14 @@ def build_table(
     *,
     seed: int = 0,
     progress: bool = False,
+    profile: Profile = "embedded",
+    store: Path | None = None,
+    rows: Sequence[Row] | None = None,
 ) -> list[dict[str, Any]]:
-    """Compute every row of `spec` on each dataset; one dict per (method, dataset)."""
+    """Compute every row of `spec` (or just `rows`) on each dataset; one dict per (row,
+    dataset). Learned rows train through the run store (`bench.runs.ensure_run`), once."""
     from bench.harness import evaluate_method, open_dataset
+    from bench.registry import LEARNED
 
     blocks = {d.dataset: d for d in spec.datasets}
     adapters = []
@@ -126,29 +279,52 @@ def build_table(
         root = dataroots.get(name)
         split = splits.get(name) or (block.embedded_split if root is None else block.real_split)
         adapters.append((name, root, open_dataset(name, root, split)))
-    rows = []
+    out = []
     for name, root, adapter in adapters:
-        for label, method in spec.rows:
-            result = evaluate_method(adapter, method, flavour=spec.flavour, seed=seed, progress=progress)
-            row: dict[str, Any] = {
-                "table": spec.name, "label": label, "method": method, "dataset": name, "split": adapter.split,
+        for row in rows if rows is not None else spec.rows:
+            record: dict[str, Any] = {
+                "table": spec.name, "label": row.label, "method": row.method, "dataset": name, "split": adapter.split,
                 "protocol": adapter.protocol.name, "data": "embedded" if root is None else "real",
-                "flavour": spec.flavour, "seed": seed, "samples": int(result.metrics["samples"]),
+                "flavour": spec.flavour, "seed": seed, "set_param": row.set_param, "set_size": "",
+                **_provenance_fields(), "config_hash": "", "run_key": "",
             }
-            row.update({col: result.metrics[key] for col, key in spec.metrics})
-            rows.append(row)
-    return rows
+            if row.method in LEARNED:
+                metrics = _learned_metrics(spec, row, adapter, root, profile, seed, store, progress)
+                record.update(set_size=metrics.get("set_size") or "", config_hash=metrics["config_hash"],
+                              run_key=metrics["run_key"])
+            else:
+                metrics = evaluate_method(adapter, row.method, flavour=spec.flavour, seed=seed, ks=spec.ks,
+                                          progress=progress).metrics
+            record["samples"] = int(metrics["samples"])
+            record.update({col: float(metrics[key]) for col, key in spec.metrics})
+            out.append(record)
+    return out
+
+
+def _learned_metrics(spec: TableSpec, row: Row, adapter: Any, root: str | None, profile: Profile, seed: int,
+                     store: Path | None, progress: bool) -> dict[str, Any]:
+    """Train (or find) the row's run and score it on the block's split."""
+    from bench.runs import config_hash, ensure_run, run_key
+    from bench.training import evaluate_run
+
+    config = replace(row_config(row, adapter.name, profile, seed), val_split=adapter.split)
+    run_dir = ensure_run(config, root, store=store, progress=progress)
+    metrics = dict(evaluate_run(run_dir, flavour=spec.flavour, ks=spec.ks))
+    metrics.update(config_hash=config_hash(config), run_key=run_key(config, root))
+    return metrics
 
 
 def format_rows(spec: TableSpec, rows: Sequence[dict[str, Any]]) -> str:
-    """CSV text with fixed column order, float format and `\\n` line endings."""
+    """CSV text with fixed column order, float format and `\\n` line endings: the row's
+    identity, its metrics, then its provenance (code version, git SHA, config hash, run key)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    cols = [*COLUMNS, *(c for c, _ in spec.metrics), "source"]
+    cols = [*COLUMNS, *EXTRA_COLUMNS, *(c for c, _ in spec.metrics), *PROVENANCE_COLUMNS, "source"]
     writer.writerow(cols)
     for row in rows:
         values = {**row, "source": "computed by trajset-bench"}
-        writer.writerow([FLOAT_FORMAT.format(values[c]) if isinstance(values[c], float) else values[c] for c in cols])
+        writer.writerow([FLOAT_FORMAT.format(values[c]) if isinstance(values[c], float) else values.get(c, "")
+                         for c in cols])
     return buf.getvalue()
 
 
@@ -197,36 +373,104 @@ def read_csv(path: Path) -> list[dict[str, str]]:
         raise DataFormatError(f"malformed CSV ({exc})", path=path) from None
 
 
+GOLDEN_KEY: Final = ("label", "dataset", "split")
+
+
 def compare_to_golden(computed: Sequence[dict[str, str]], golden: Sequence[dict[str, str]], spec: TableSpec) -> list[str]:
-    """Differences beyond `EMBEDDED_TOLERANCE`, one line each (empty when they agree)."""
-    key = ("label", "dataset", "split")
-    gold = {tuple(r[k] for k in key): r for r in golden}
+    """Differences beyond the spec's tolerances, one line each (empty when they agree)."""
+    from bench.registry import LEARNED
+
+    gold = {tuple(r[k] for k in GOLDEN_KEY): r for r in golden}
     problems = []
     for row in computed:
-        k = tuple(row[c] for c in key)
+        k = tuple(row[c] for c in GOLDEN_KEY)
         if k not in gold:
             problems.append(f"{k}: not in the golden CSV")
             continue
-        for col, tol in EMBEDDED_TOLERANCE.items():
-            a, b = float(row[col]), float(gold[k][col])
-            if abs(a - b) > tol:
-                problems.append(f"{k} {col}: computed {a:.4f}, golden {b:.4f} (tolerance {tol})")
-    missing = set(gold) - {tuple(r[c] for c in key) for r in computed}
+        tolerances = spec.learned_tolerance if row["method"] in LEARNED else spec.tolerance
+        for col, tol in tolerances:
+            a, b = row.get(col, ""), gold[k].get(col, "")
+            if a == b:
+                continue
+            try:
+                diff = abs(float(a) - float(b))
+            except ValueError:
+                problems.append(f"{k} {col}: computed {a!r}, golden {b!r}")
+                continue
+            if diff > tol:
+                problems.append(f"{k} {col}: computed {float(a):.4f}, golden {float(b):.4f} (tolerance {tol})")
+    missing = set(gold) - {tuple(r[c] for c in GOLDEN_KEY) for r in computed}
     problems += [f"{k}: in the golden CSV but not computed" for k in sorted(missing)]
     return problems
 
 
-def compare_to_paper(computed: Sequence[dict[str, str]], paper: Sequence[dict[str, str]], spec: TableSpec) -> list[str]:
-    """Real-data rows against the paper's numbers, beyond `PAPER_TOLERANCE`."""
-    by_label = {r["method"]: r for r in paper}
-    suffix = {d.dataset: d.paper_suffix for d in spec.datasets}
-    problems = []
+PAPER_KEY: Final = ("method", "set_param", "dataset", "split")
+
+
+def read_paper_cells(spec: TableSpec) -> dict[tuple[str, str, str, str, str], float]:
+    """The paper's cells of `spec`, transcribed in `results/paper/<short name>.csv` (long form:
+    one row per cell), keyed by (method, set_param, dataset, split, metric key)."""
+    path = RESULTS_DIR / "paper" / f"{spec.name.removeprefix('table_')}.csv"
+    cells = {}
+    for r in read_csv(path):
+        try:
+            cells[(r["method"], r["set_param"], r["dataset"], r["split"], r["metric"])] = float(r["value"])
+        except (KeyError, ValueError):
+            raise DataFormatError(f"row {r} is not a transcribed cell (method, set_param, dataset, metric, value)",
+                                  path=path) from None
+    return cells
+
+
+@dataclass(frozen=True)
+class PaperCell:
+    """One computed cell beside the paper's: ours, the paper's, and whether they agree."""
+
+    label: str
+    dataset: str
+    column: str
+    ours: float
+    paper: float
+    tolerance: float
+
+    @property
+    def difference(self) -> float:
+        """ours - paper."""
+        return self.ours - self.paper
+
+    @property
+    def within(self) -> bool:
+        """Whether |ours - paper| <= tolerance."""
+        return abs(self.difference) <= self.tolerance + 1e-12
+
+
+def paper_cells(computed: Sequence[dict[str, str]], spec: TableSpec) -> list[PaperCell]:
+    """Every real-data cell of `computed` that the paper also reports (same method, set
+    parameter, dataset and split), beside the paper's value. Embedded rows are never
+    compared: they are not the paper's data."""
+    cells = read_paper_cells(spec)
+    out = []
     for row in computed:
-        s = suffix.get(row["dataset"], "")
-        if row.get("data") != "real" or not s or row["label"] not in by_label:  # embedded blocks are not the paper's data
+        if row.get("data") != "real":
             continue
-        for col, tol in PAPER_TOLERANCE.items():
-            a, b = float(row[col]), float(by_label[row["label"]][f"{col}_{s}"])
-            if abs(a - b) > tol:
-                problems.append(f"{row['label']} / {row['dataset']} {col}: computed {a:.3f}, paper {b:.3f} (tolerance {tol})")
-    return problems
+        for col, metric in spec.metrics:
+            key = (row["method"], row["set_param"], row["dataset"], row["split"], metric)
+            if key in cells:
+                out.append(PaperCell(row["label"], row["dataset"], col, float(row[col]), cells[key], paper_tolerance(col)))
+    return out
+
+
+def reproduction_report(cells: Sequence[PaperCell]) -> str:
+    """CSV: label, dataset, column, ours, paper, difference, tolerance, within."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["label", "dataset", "column", "ours", "paper", "difference", "tolerance", "within"])
+    for c in cells:
+        writer.writerow([c.label, c.dataset, c.column, f"{c.ours:.4f}", f"{c.paper:g}", f"{c.difference:+.4f}",
+                         f"{c.tolerance:g}", "yes" if c.within else "no"])
+    return buf.getvalue()
+
+
+def compare_to_paper(computed: Sequence[dict[str, str]], spec: TableSpec) -> list[str]:
+    """The cells outside the tolerance, one line each (empty when everything reproduces)."""
+    return [f"{c.label} / {c.dataset} {c.column}: computed {c.ours:.3f}, paper {c.paper:.3f} (tolerance {c.tolerance})"
+            for c in paper_cells(computed, spec) if not c.within]

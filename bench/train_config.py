@@ -35,6 +35,10 @@ DatasetName = Literal["nuscenes", "argoverse1", "argoverse2", "scenarionet"]
 RasterPreset = Literal["paper", "paper_narrow", "devkit", "cpu", "tiny"]
 BackboneName = Literal["small_cnn", "resnet18", "resnet34", "resnet50"]
 SetMethod = Literal["greedy", "kmeans"]
+SetPool = Literal["uncovered", "all"]  # the greedy cover's candidates (bench.trajsets.SetPool)
+# Fields added after runs were first stored: a stored config.json without them reads with
+# their default (so earlier runs stay readable).
+LATER_FIELDS: Final = frozenset({"set_pool"})
 OptimizerName = Literal["sgd", "adam"]
 OffroadReduction = Literal["sum", "mean"]
 CeWeighting = Literal["none", "wce_max", "wce_mean", "avoid_nearby"]
@@ -45,6 +49,9 @@ CE_WEIGHTINGS: Final = get_args(CeWeighting)
 METHODS_WITHOUT_SET: Final = frozenset({"mtp"})
 BACKBONES: Final = get_args(BackboneName)
 MAX_SEED: Final = 2**32 - 1  # numpy and torch generators are seeded with seed * small primes
+# `backbone_weights` words; anything else is a file path (`./imagenet` names a file so called)
+IMAGENET_WEIGHTS: Final = "imagenet"
+NO_WEIGHTS: Final = "none"
 
 
 def _same_names(choice: Any, registry: Mapping[str, Any], where: str) -> None:
@@ -158,9 +165,13 @@ class TrainConfig:
         dataset, train_split, val_split: data (splits default to the dataset's train / val).
         train_fraction: nested seeded subset of the training samples (the pretraining figure).
         raster: raster preset (`paper`, `paper_narrow`, `devkit`, `cpu`, `tiny`).
-        set_epsilon_m / set_size / set_method / set_max_samples / set_file: the trajectory
+        set_epsilon_m / set_size / set_method / set_pool / set_max_samples / set_file: the trajectory
             set, built from the training futures unless `set_file` names one.
-        backbone, hidden, backbone_weights: the trunk (methods.trunk.TrunkConfig).
+        backbone, hidden: the trunk (methods.trunk.TrunkConfig).
+        backbone_weights: the backbone's initial weights: `imagenet` (torchvision's
+            `<Backbone>_Weights.IMAGENET1K_V1` from the torch hub cache, the paper configs'
+            default), a local state-dict FILE, or `none` / null (a random init seeded with
+            `seed`, the CPU configs' default; `none` is stored as null).
         epochs, batch_size (global), lr, lr_decay (per epoch), optimizer (`sgd`, `adam`),
             momentum, weight_decay.
         offroad_lambda, offroad_reduction: L = CE + lambda * Omega (`sum` over K, or `mean`).
@@ -182,6 +193,7 @@ class TrainConfig:
     set_epsilon_m: Annotated[float | None, POSITIVE] = 2.0
     set_size: Annotated[int | None, AT_LEAST_ONE] = None
     set_method: SetMethod = "greedy"
+    set_pool: SetPool = "uncovered"
     set_max_samples: Annotated[int | None, AT_LEAST_ONE] = None
     set_file: str | None = None
     backbone: BackboneName = "small_cnn"
@@ -209,6 +221,8 @@ class TrainConfig:
     workers: Annotated[int, NON_NEGATIVE] = 0
 
     def __post_init__(self) -> None:
+        if self.backbone_weights == NO_WEIGHTS:  # the option's word for null: one config, one hash
+            object.__setattr__(self, "backbone_weights", None)
         for name, hint in field_hints().items():
             value = getattr(self, name)
             problem = field_problem(value, hint)
@@ -220,10 +234,13 @@ class TrainConfig:
         if self.set_size is not None and self.set_max_samples is not None and self.set_size > self.set_max_samples:
             raise ConfigFieldError("set_size", f"must be <= set_max_samples ({self.set_max_samples}), the number of "
                                    f"futures the set is drawn from; got {self.set_size}")
+        if self.backbone_weights == "":
+            raise ConfigFieldError("backbone_weights", f"is empty; give {IMAGENET_WEIGHTS}, a file or {NO_WEIGHTS}")
         if self.backbone == "small_cnn" and self.backbone_weights:
             others = ", ".join(b for b in BACKBONES if b != "small_cnn")
-            raise ConfigFieldError("backbone_weights", "is not allowed with backbone small_cnn, which has no "
-                                   f"pretrained weights; drop it or choose a backbone among {others}")
+            raise ConfigFieldError("backbone_weights", f"{self.backbone_weights!r} is not allowed with backbone "
+                                   "small_cnn, which has no pretrained (ImageNet or file) weights; use "
+                                   f"{NO_WEIGHTS} or choose a backbone among {others}")
 
     def _check_set_spec(self) -> None:
         """A method with a trajectory set needs a buildable one (unless `set_file` names
@@ -232,6 +249,8 @@ class TrainConfig:
         if self.method in METHODS_WITHOUT_SET or self.set_file:
             return
         if self.set_method == "kmeans":
+            if self.set_pool != "uncovered":
+                raise ConfigFieldError("set_pool", "applies to greedy sets only, not to a k-means set")
             if self.set_size is None:
                 raise ConfigFieldError("set_size", "must be given for a k-means set (set_method kmeans)")
             if self.set_epsilon_m is not None:
@@ -257,7 +276,7 @@ class TrainConfig:
         unknown = sorted(str(k) for k in set(data) - set(known))
         if unknown:
             raise DataFormatError(f"unknown config keys {unknown}; known: {sorted(known)}", path=source)
-        missing = [k for k in known if k not in data]
+        missing = [k for k in known if k not in data and k not in LATER_FIELDS]
         if complete and missing:
             raise DataFormatError(f"config lacks {'key' if len(missing) == 1 else 'keys'} {', '.join(missing)}",
                                   path=source)
@@ -274,8 +293,10 @@ def field_hints() -> dict[str, Any]:
     return {f.name: hints[f.name] for f in fields(TrainConfig)}
 
 
-_PAPER: Final = dict(raster="paper", backbone="resnet50", hidden=4096, epochs=20, batch_size=32, lr=1e-3,
-                     lr_decay=0.9, optimizer="sgd", momentum=0.9, weight_decay=5e-4, workers=4)
+# The paper: "a ResNet-50 backbone with pretrained ImageNet weights" (torchvision's model zoo).
+_PAPER: Final = dict(raster="paper", backbone="resnet50", backbone_weights=IMAGENET_WEIGHTS, hidden=4096,
+                     epochs=20, batch_size=32, lr=1e-3, lr_decay=0.9, optimizer="sgd", momentum=0.9,
+                     weight_decay=5e-4, workers=4)
 NAMED_CONFIGS: Final[dict[str, TrainConfig]] = {
     c.name: c
     for c in (

@@ -27,7 +27,7 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -45,7 +45,14 @@ from bench.feature_cache import FeatureCache, build_feature_cache, read_cache_me
 from bench.geometry import agent_to_global
 from bench.harness import DAC_KS, check_method_output, offroad_matrix, open_dataset
 from bench.jsonio import JsonType, check_fields, parse_json_bytes, read_json_object
-from bench.metrics import DEFAULT_KS, dac_by_rank, per_sample_dac, per_sample_displacement
+from bench.metrics import (
+    DEFAULT_KS,
+    dac_by_rank,
+    mean_distance_key,
+    per_sample_dac,
+    per_sample_displacement,
+    per_sample_mean_distance_between_modes,
+)
 from bench.outputs import check_output_dir, claim_dir
 from bench.raster import Rasterizer, get_raster_config
 from bench.registry import get_learned
@@ -62,13 +69,13 @@ from methods.data import CachedFeatures, make_loader
 from methods.losses import offroad_bce
 from methods.trunk import (
     Trunk,
-    TrunkConfig,
     build_backbone,
     checked_state_dict,
     fit_state_dict,
     load_torch_file,
     seeded_module,
     short_reason,
+    trunk_config,
 )
 
 CHECKPOINT_FORMAT: Final = 1
@@ -211,8 +218,7 @@ def plan_run(config: TrainConfig, run_dir: Path, dataroot: str | Path | None, re
         raise MissingDataError(f"config {config.name!r} uses the off-road loss, which needs maps, and the "
                                f"{train.split} split has none", dataset=train.name, path=train.dataroot)
     if config.backbone_weights:  # read and fit the file now, not after an hour of caching
-        trunk_cfg = TrunkConfig(backbone=config.backbone, hidden=config.hidden, backbone_weights=config.backbone_weights)
-        seeded_module(lambda: build_backbone(trunk_cfg), config.seed)
+        seeded_module(lambda: build_backbone(trunk_config(config)), config.seed)
     trajectory_set = None
     if head_cls.needs_set:
         set_path = run_dir / "set.npz"
@@ -269,7 +275,7 @@ def prepare_run(config: TrainConfig, run_dir: Path, plan: RunPlan, ddp: Distribu
                 _status(f"building the trajectory set from {train.name}/{train.split} futures", ddp)
                 try:
                     ts = build_trajectory_set(train, train.protocol, dataset=train.name, epsilon_m=config.set_epsilon_m,
-                                              size=config.set_size, method=config.set_method,
+                                              size=config.set_size, method=config.set_method, pool=config.set_pool,
                                               max_samples=config.set_max_samples, seed=config.seed)
                 except ValueError as exc:  # e.g. more anchors asked for than there are futures
                     raise BenchError(f"cannot build the trajectory set of config {config.name!r}: {exc}",
@@ -314,9 +320,7 @@ def build_model(config: TrainConfig, ts: TrajectorySet | None, future_steps: int
     device = device or torch.device("cpu")
     set_tensor = None if ts is None else torch.tensor(np.array(ts.trajectories), dtype=torch.float32, device=device)
     head = get_learned(config.method)(config, set_tensor, future_steps)
-    trunk_cfg = TrunkConfig(backbone=config.backbone, hidden=config.hidden,
-                            backbone_weights=config.backbone_weights if pretrained else None)
-    trunk = seeded_module(lambda: Trunk(trunk_cfg, head.output_dim), config.seed)
+    trunk = Trunk(trunk_config(config, pretrained=pretrained), head.output_dim)  # seeded with config.seed
     return head, trunk.to(device)
 
 
@@ -571,7 +575,8 @@ def predict_cache(head: Any, trunk: Trunk, cache_dir: Path, indices: NDArrayAny,
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def evaluate_run(run_dir: Path, *, split: str = "val", flavour: str = "paper") -> dict[str, Any]:
+def evaluate_run(run_dir: Path, *, split: str = "val", flavour: str = "paper",
+                 ks: Sequence[int] = DEFAULT_KS) -> dict[str, Any]:
     """Metrics of a finished run on its cached `split` features: minADE_k, minFDE_k,
     MissRate_k_2 (k = 1, 5, 10), DAC_k where maps exist, DAC by mode rank, and MultiPath's
     residual norms. Under torchrun, ranks score interleaved shards, gathered once each."""
@@ -597,8 +602,9 @@ def evaluate_run(run_dir: Path, *, split: str = "val", flavour: str = "paper") -
     gt_valid = np.asarray(cache.future_valid, dtype=bool)
     check_method_output(config.method, cache.keys, part["trajectories"], part["probabilities"],
                         future_steps=gt.shape[1], dataset=meta["dataset"])
-    per = per_sample_displacement(part["trajectories"], part["probabilities"], gt, ks=DEFAULT_KS, flavour=flavour,
+    per = per_sample_displacement(part["trajectories"], part["probabilities"], gt, ks=ks, flavour=flavour,
                                   gt_valid=gt_valid)
+    per[mean_distance_key(5)] = per_sample_mean_distance_between_modes(part["trajectories"], part["probabilities"], 5)
     metrics: dict[str, Any] = {k: float(v.mean()) for k, v in per.items()}
     if all(r is not None for r in cache.map_refs):
         adapter = open_dataset(meta["dataset"], meta["dataroot"], meta[f"{split}_split"])

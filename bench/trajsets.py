@@ -9,6 +9,12 @@ coordinate differs by at most eps, so a KD-tree under the L-infinity norm on a f
 points (`PROBE_STEPS` of them) yields a superset of the pairs, which is then filtered
 exactly in vectorised chunks. Greedy selection keeps, per candidate, the number of its
 still-uncovered neighbours and updates it as elements get covered: O(nnz + |K| N).
+
+Two candidate pools (`SetPool`): `uncovered` (the default, the suite's construction since
+its first set files) picks only among still-uncovered trajectories, so members never cover
+each other; `all` is the textbook greedy set cover, which may pick an already covered
+trajectory when it covers more of the remainder. Greedy guarantees neither pool the
+smaller set (see tests/test_trajsets.py for an instance where `all` is larger).
 """
 
 from __future__ import annotations
@@ -18,12 +24,12 @@ import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import Any, Final, Literal, cast, get_args
 
 import numpy as np
 
 from bench.atomic import atomic_path
-from bench.errors import DataFormatError, MissingDataError, SetMismatchError
+from bench.errors import DataFormatError, MissingDataError, SetMismatchError, UnknownNameError
 from bench.jsonio import JsonType, check_fields, json_kind, parse_json_bytes
 from bench.protocols import Protocol
 from bench.safe_pickle import safe_load_pickle
@@ -34,6 +40,14 @@ FORMAT_VERSION: Final = 1
 PROBE_POINTS: Final = 6  # points per trajectory the KD-tree indexes
 PAIR_CHUNK: Final = 400_000  # candidate pairs filtered per vectorised step
 Progress = Callable[[int], None]
+SetPool = Literal["uncovered", "all"]
+SET_POOLS: Final[tuple[str, ...]] = get_args(SetPool)
+DEFAULT_POOL: Final[SetPool] = "uncovered"  # what a set file without a `pool` key was built with
+BuildMethod = Literal["greedy", "kmeans"]
+BUILD_METHODS: Final[tuple[str, ...]] = get_args(BuildMethod)
+# `TrajectorySet.method` values: how the members were made (a set file records one of these)
+SET_METHODS: Final = ("greedy", "greedy_truncated", "kmeans", "devkit_pkl")
+GREEDY_METHODS: Final = frozenset({"greedy", "greedy_truncated"})
 
 
 def trajectory_distance(a: NDArrayFloat, b: NDArrayFloat) -> NDArrayFloat:
@@ -69,6 +83,20 @@ def neighbour_pairs(trajectories: NDArrayFloat, epsilon_m: float) -> tuple[NDArr
     return np.concatenate([i, j]), np.concatenate([j, i])
 
 
+def check_pool(pool: str) -> SetPool:
+    """`pool` as a `SetPool`, or an `UnknownNameError` naming it and the known pools."""
+    if pool not in SET_POOLS:
+        raise UnknownNameError(f"unknown trajectory-set pool {pool!r}; known pools: {', '.join(SET_POOLS)}")
+    return cast(SetPool, pool)
+
+
+def check_build_method(method: str) -> BuildMethod:
+    """`method` as a `BuildMethod`, or an `UnknownNameError` naming it and the known ones."""
+    if method not in BUILD_METHODS:
+        raise UnknownNameError(f"unknown trajectory-set method {method!r}; known methods: {', '.join(BUILD_METHODS)}")
+    return cast(BuildMethod, method)
+
+
 def greedy_cover(
     trajectories: NDArrayFloat,
     epsilon_m: float,
@@ -76,14 +104,17 @@ def greedy_cover(
     seed: int = 0,
     max_size: int | None = None,
     progress: Progress | None = None,
+    pool: SetPool = DEFAULT_POOL,
 ) -> NDArrayInt:
     """Indices into `trajectories` of the greedy epsilon-cover, in pick order.
 
-    Each step takes, among still-uncovered candidates, the one covering the most uncovered
+    Each step takes, among the candidates of `pool` (`uncovered`: the still-uncovered
+    trajectories; `all`: every trajectory), the one covering the most uncovered
     trajectories (ties: the lowest position after a seeded shuffle, SPEC 3), then marks it
     and its neighbours covered, until nothing is uncovered (or `max_size` picks).
     `progress(n)` is called with the number of newly covered trajectories.
     """
+    restrict = check_pool(pool) == "uncovered"
     x = np.asarray(trajectories, dtype=np.float64)
     n = x.shape[0]
     if n == 0:
@@ -106,7 +137,10 @@ def greedy_cover(
         # every neighbour of a newly covered element now covers one uncovered element fewer
         touched = np.concatenate([adjacency[indptr[e] : indptr[e + 1]] for e in newly] + [newly])
         score -= np.bincount(touched, minlength=n)
-        score[covered] = -1  # only uncovered candidates may be picked
+        if restrict:
+            score[covered] = -1  # only uncovered candidates may be picked
+        # with pool `all` a picked candidate's score is now 0 and an uncovered one's >= 1, so
+        # no candidate is picked twice
         if progress is not None:
             progress(int(newly.size))
     return np.asarray(order[np.asarray(picks, dtype=np.int64)], dtype=np.int64)
@@ -129,10 +163,11 @@ def coverage(members: NDArrayFloat, trajectories: NDArrayFloat, epsilon_m: float
 
 
 def fixed_size_cover(
-    trajectories: NDArrayFloat, size: int, *, seed: int = 0, tolerance_m: float = 0.01
+    trajectories: NDArrayFloat, size: int, *, seed: int = 0, tolerance_m: float = 0.01, pool: SetPool = DEFAULT_POOL
 ) -> tuple[NDArrayInt, float]:
-    """The first `size` greedy picks at the largest epsilon whose cover has >= `size`
-    members (bisection to `tolerance_m`), and that epsilon (SPEC 3: 16 / 64 anchors)."""
+    """The first `size` greedy picks (candidates from `pool`) at the largest epsilon whose
+    cover has >= `size` members (bisection to `tolerance_m`, metres), and that epsilon
+    (SPEC 3: 16 / 64 anchors)."""
     x = np.asarray(trajectories, dtype=np.float64)
     if size > x.shape[0]:
         raise ValueError(f"fixed_size_cover: {size} anchors from {x.shape[0]} trajectories")
@@ -140,11 +175,11 @@ def fixed_size_cover(
     while hi - lo > tolerance_m:
         mid = (lo + hi) / 2
         # with at most `size` picks, fewer than `size` means the cover is complete below `size`
-        if greedy_cover(x, mid, seed=seed, max_size=size).size >= size:
+        if greedy_cover(x, mid, seed=seed, max_size=size, pool=pool).size >= size:
             lo = mid
         else:
             hi = mid
-    return greedy_cover(x, lo, seed=seed, max_size=size), lo
+    return greedy_cover(x, lo, seed=seed, max_size=size, pool=pool), lo
 
 
 def kmeans_anchors(trajectories: NDArrayFloat, size: int, *, seed: int = 0, iterations: int = 50) -> NDArrayFloat:
@@ -184,6 +219,9 @@ class TrajectorySet:
         source_samples: number of training futures the set was built from.
         seed: shuffle / initialisation seed.
         extra: anything else worth recording (coverage, build time).
+        pool: the greedy cover's candidate pool (`SetPool`); a greedy set given none is
+            `uncovered` (what every set before the option was built with), any other set
+            has none.
     """
 
     trajectories: NDArrayFloat
@@ -196,8 +234,16 @@ class TrajectorySet:
     source_samples: int
     seed: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
+    pool: SetPool | None = None
 
     def __post_init__(self) -> None:
+        if self.method not in SET_METHODS:
+            raise UnknownNameError(f"unknown trajectory-set method {self.method!r}; known methods: "
+                                   f"{', '.join(SET_METHODS)}")
+        if self.method in GREEDY_METHODS:
+            object.__setattr__(self, "pool", check_pool(self.pool or DEFAULT_POOL))
+        elif self.pool is not None:
+            raise ValueError(f"TrajectorySet: a {self.method} set has no candidate pool, got {self.pool!r}")
         t = np.ascontiguousarray(self.trajectories, dtype=np.float64)
         if t.ndim != 3 or t.shape[1:] != (self.future_steps, 2):
             raise ValueError(f"TrajectorySet: expected (K, {self.future_steps}, 2) trajectories, got {t.shape}")
@@ -308,9 +354,28 @@ def _load_npz(p: Path) -> TrajectorySet:
     if meta["size"] != trajectories.shape[0]:
         raise DataFormatError(f"set metadata records {meta['size']} trajectories, the archive holds "
                               f"{trajectories.shape[0]}", path=p)
-    return TrajectorySet(trajectories, None if eps is None else float(eps), meta["method"], meta["dataset"],
+    method, pool = _checked_method_and_pool(meta, p)
+    return TrajectorySet(trajectories, None if eps is None else float(eps), method, meta["dataset"],
                          meta["protocol"], hz, int(meta["future_steps"]), int(meta["source_samples"]),
-                         int(meta["seed"]), dict(meta["extra"]))
+                         int(meta["seed"]), dict(meta["extra"]), pool)
+
+
+def _checked_method_and_pool(meta: dict[str, Any], p: Path) -> tuple[str, SetPool | None]:
+    """The recorded method and pool, refused naming the file unless known. A file without
+    a `pool` key predates the option: a greedy one was built from the uncovered pool."""
+    method = meta["method"]
+    if method not in SET_METHODS:
+        raise DataFormatError(f"set metadata: unknown method {method!r}; known methods: {', '.join(SET_METHODS)}",
+                              path=p)
+    pool = meta.get("pool")
+    if pool is None:  # TrajectorySet gives a greedy set the default pool
+        return method, None
+    if not isinstance(pool, str) or pool not in SET_POOLS:
+        raise DataFormatError(f"set metadata: unknown pool {pool!r}; known pools: {', '.join(SET_POOLS)}", path=p)
+    if method not in GREEDY_METHODS:
+        raise DataFormatError(f"set metadata: a {method} set records pool {pool!r}, but only greedy sets have one",
+                              path=p)
+    return method, cast(SetPool, pool)
 
 
 def _checked_members(raw: NDArrayAny, p: Path, *, future_steps: int) -> NDArrayFloat:
@@ -367,25 +432,32 @@ def build_trajectory_set(
     dataset: str,
     epsilon_m: float | None = None,
     size: int | None = None,
-    method: Literal["greedy", "kmeans"] = "greedy",
+    method: BuildMethod = "greedy",
     max_samples: int | None = None,
     seed: int = 0,
     progress: Progress | None = None,
     on_total: Callable[[int], None] | None = None,
+    pool: SetPool = DEFAULT_POOL,
 ) -> TrajectorySet:
     """A set from the samples' fully observed agent-frame futures.
 
-    `greedy` with `epsilon_m`: the full cover. `greedy` with `size`: the first `size` picks
-    at the bisected epsilon (`fixed_size_cover`). `kmeans` with `size`: k-means centres.
+    `greedy` with `epsilon_m` (metres): the full cover. `greedy` with `size`: the first
+    `size` picks at the bisected epsilon (`fixed_size_cover`). Both draw candidates from
+    `pool` (`SetPool`), which the set records. `kmeans` with `size`: k-means centres.
     `max_samples` draws a seeded subset of the futures first (the paper: 60,000 on Argoverse).
-    `on_total(n)` receives the number of futures before the cover starts.
+    `on_total(n)` receives the number of futures before the cover starts. An unknown
+    method or pool raises `UnknownNameError` before any sample is read.
     """
     import time
 
+    check_build_method(method)
+    check_pool(pool)
     if method == "greedy" and (epsilon_m is None) == (size is None):
         raise ValueError("a greedy set needs exactly one of an epsilon (the full cover) or a size (a truncated cover)")
     if method == "kmeans" and (size is None or epsilon_m is not None):
         raise ValueError("a k-means set needs a size and no epsilon")
+    if method == "kmeans" and pool != DEFAULT_POOL:
+        raise ValueError(f"the candidate pool ({pool!r}) applies to greedy sets only, not to a k-means set")
     if epsilon_m is not None and epsilon_m <= 0:
         raise ValueError(f"epsilon must be positive, got {epsilon_m}")
     futures = futures_in_agent_frame(samples, protocol.future_steps)
@@ -402,14 +474,14 @@ def build_trajectory_set(
         members = kmeans_anchors(futures, size, seed=seed)
         kind = "kmeans"
     elif size is not None:
-        idx, epsilon_m = fixed_size_cover(futures, size, seed=seed)
+        idx, epsilon_m = fixed_size_cover(futures, size, seed=seed, pool=pool)
         members, kind = futures[idx], "greedy_truncated"
     else:
         assert epsilon_m is not None
-        idx = greedy_cover(futures, epsilon_m, seed=seed, progress=progress)
+        idx = greedy_cover(futures, epsilon_m, seed=seed, progress=progress, pool=pool)
         members, kind = futures[idx], "greedy"
     extra["build_s"] = round(time.perf_counter() - start, 3)
     if epsilon_m is not None:
         extra["coverage"] = float(coverage(members, futures, epsilon_m).mean())
     return TrajectorySet(members, epsilon_m, kind, dataset, protocol.name, protocol.hz, protocol.future_steps,
-                         int(futures.shape[0]), seed, extra)
+                         int(futures.shape[0]), seed, extra, None if kind == "kmeans" else pool)

@@ -18,6 +18,17 @@ IMAGENET_MEAN: Final = (0.485, 0.456, 0.406)
 IMAGENET_STD: Final = (0.229, 0.224, 0.225)
 
 
+_MEAN: Final = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+_STD: Final = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+
+
+def image_tensor(raster: NDArrayAny) -> torch.Tensor:
+    """A (H, W, 3) uint8 RGB raster as the (3, H, W) float32 model input: divided by 255,
+    then normalised with the ImageNet statistics (training and prediction both use this)."""
+    image = torch.from_numpy(np.array(raster)).permute(2, 0, 1).float().div_(255.0)
+    return (image - _MEAN) / _STD
+
+
 class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
     """Items of a feature cache as tensors.
 
@@ -32,8 +43,6 @@ class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
         self._cache: FeatureCache | None = None
         n = len(self.cache)
         self.indices = np.arange(n) if indices is None else np.asarray(indices, dtype=np.int64)
-        self._mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
-        self._std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
 
     @property
     def cache(self) -> FeatureCache:
@@ -53,9 +62,8 @@ class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
     def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
         i = int(self.indices[item])
         c = self.cache
-        image = torch.from_numpy(np.array(c.rasters[i])).permute(2, 0, 1).float().div_(255.0)
         out = {
-            "image": (image - self._mean) / self._std,
+            "image": image_tensor(c.rasters[i]),
             "state": torch.from_numpy(np.array(c.states[i])),
             "future": torch.from_numpy(np.array(c.futures[i])),
             "future_valid": torch.from_numpy(np.array(c.future_valid[i]).astype(bool)),

@@ -37,3 +37,14 @@ def _restore_numpy_rng():
     state = np.random.get_state()
     yield
     np.random.set_state(state)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """`slow` tests (minutes of training) run under `tox -e tables` / nightly (TRAJSET_SLOW=1)
+    or when selected with `-m slow`; the default suite skips them and says why."""
+    if os.environ.get("TRAJSET_SLOW") == "1" or "slow" in (config.getoption("-m") or ""):
+        return
+    skip = pytest.mark.skip(reason="slow: run with `tox -e tables` or TRAJSET_SLOW=1")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

@@ -20,12 +20,31 @@ def samples(embedded_root):
     return adapter.protocol, list(islice(adapter, 8))
 
 
+@pytest.fixture(scope="module")
+def options(embedded_root, tmp_path_factory):
+    """Constructor options per registered method: a trained run needs its folder and maps."""
+    from bench.harness import open_dataset
+
+    def make(name):
+        if name != "run":
+            return {}
+        pytest.importorskip("torch")
+        from bench.runs import ensure_run
+        from bench.train_config import TrainConfig
+
+        config = TrainConfig(name="contract", method="covernet", dataset="nuscenes", raster="tiny", hidden=32,
+                             epochs=1, set_epsilon_m=4.0)
+        run = ensure_run(config, store=tmp_path_factory.mktemp("runs"))
+        return {"run_dir": run, "map_loader": open_dataset("nuscenes", None, "mini_val").load_map}
+    return make
+
+
 @pytest.mark.parametrize("name", sorted(METHODS))
-def test_baseline_contract(name, samples):
+def test_method_contract(name, samples, options):
     protocol, batch = samples
     before = [s.history_xy.copy() for s in batch]
-    a = get_method(name)(protocol, seed=3).predict(batch)
-    b = get_method(name)(protocol, seed=3).predict(batch)
+    a = get_method(name)(protocol, seed=3, **options(name)).predict(batch)
+    b = get_method(name)(protocol, seed=3, **options(name)).predict(batch)
     assert a.trajectories.shape[0] == len(batch) and a.trajectories.shape[2:] == (protocol.future_steps, 2)
     assert np.allclose(a.probabilities.sum(1), 1.0) and np.isfinite(a.trajectories).all()
     assert np.array_equal(a.trajectories, b.trajectories) and np.array_equal(a.probabilities, b.probabilities)

@@ -1,15 +1,20 @@
-"""The metric flavours, hand-computed and against nuscenes-devkit and av2 on the same inputs."""
+"""The metric flavours, hand-computed and against nuscenes-devkit and av2 on the same inputs, and the
+mean distance between the top-k modes (the WCE table's "Mean dist. between modes"), hand-computed."""
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
 from bench.drivable import DrivableRaster, densify
+from bench.errors import MissingDataError, NonFiniteError
 from bench.metrics import (
     dac_by_rank,
     displacement_metrics,
     drivable_area_compliance,
+    mean_distance_between_modes,
+    mean_distance_key,
     per_sample_displacement,
+    per_sample_mean_distance_between_modes,
 )
 
 
@@ -107,3 +112,108 @@ def test_densify_bounds_spacing():
     dense = densify(traj, 0.5)
     assert np.hypot(*np.diff(dense[0], axis=0).T).max() <= 0.5 + 1e-12
     assert_allclose(dense[0, [0, -1]], traj[0, [0, -1]])
+
+
+# --- Mean distance between the top-k modes (the WCE table's "Mean dist. between modes") ---
+def _line(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
+    """A 2-frame trajectory (T=2) from (x0, y0) to (x1, y1)."""
+    return [[x0, y0], [x1, y1]]
+
+
+def test_mean_distance_two_modes_is_their_mean_pointwise_l2():
+    # Mode 0 stays at the origin; mode 1 is 3 m away at t=0 and 5 m (3-4-5) at t=1: mean 4 m.
+    pred = np.array([[_line(0, 0, 0, 0), _line(3, 0, 3, 4)]])
+    assert per_sample_mean_distance_between_modes(pred, np.array([[0.7, 0.3]])).tolist() == [4.0]
+    assert mean_distance_between_modes(pred, np.array([[0.7, 0.3]]), k=5) == 4.0
+
+
+def test_mean_distance_three_modes_ties_rank_stably():
+    # Constant offsets along x: modes at x = 0, 2, 10 (T=2). Pairs (0,1)=2, (0,2)=10, (1,2)=8.
+    pred = np.array([[_line(0, 0, 0, 0), _line(2, 0, 2, 0), _line(10, 0, 10, 0)]])
+    probs = np.array([[0.4, 0.3, 0.3]])  # modes 1 and 2 tie for rank 2
+    assert per_sample_mean_distance_between_modes(pred, probs, k=3).tolist() == [20.0 / 3.0]
+    # k=2: the tie goes to the lower index (mode 1), so the pair is (0,1) -> 2 m, not (0,2) -> 10 m.
+    assert per_sample_mean_distance_between_modes(pred, probs, k=2).tolist() == [2.0]
+    # All equal: the first two modes by index.
+    assert per_sample_mean_distance_between_modes(pred, np.full((1, 3), 1 / 3), k=2).tolist() == [2.0]
+    # Ranking follows the probabilities, not the index: the top 2 are modes 2 and 1 -> 8 m.
+    assert per_sample_mean_distance_between_modes(pred, np.array([[0.1, 0.3, 0.6]]), k=2).tolist() == [8.0]
+
+
+def test_mean_distance_fewer_modes_than_k_and_per_sample():
+    # Sample 0 has 3 modes < k=5: all 3 pairs are used (20/3). Sample 1 has 2 identical modes: 0.
+    pred = np.array([
+        [_line(0, 0, 0, 0), _line(2, 0, 2, 0), _line(10, 0, 10, 0)],
+        [_line(1, 1, 2, 2), _line(1, 1, 2, 2), _line(1, 1, 2, 2)],
+    ])
+    probs = np.array([[0.5, 0.3, 0.2], [0.5, 0.3, 0.2]])
+    assert_allclose(per_sample_mean_distance_between_modes(pred, probs, k=5), [20.0 / 3.0, 0.0])
+    assert_allclose(mean_distance_between_modes(pred, probs, k=5), 10.0 / 3.0)
+
+
+def test_mean_distance_top_k_of_more_modes():
+    # 6 modes on the x axis at 0..5 m; probabilities rank mode 5 last, so the top 5 are x = 0..4:
+    # the mean over the 10 pairs of |i - j| is (4*1 + 3*2 + 2*3 + 1*4) / 10 = 2.
+    pred = np.array([[_line(x, 0, x, 0) for x in range(6)]], dtype=float)
+    probs = np.array([[0.2, 0.2, 0.2, 0.2, 0.15, 0.05]])
+    assert per_sample_mean_distance_between_modes(pred, probs).tolist() == [2.0]
+    assert mean_distance_key(5) == "top5_mean_distance"
+
+
+def test_mean_distance_padded_modes_are_ignored():
+    # Padded modes (mode_valid False) hold NaN and a huge probability: neither is seen.
+    pred = np.array([
+        [_line(0, 0, 0, 0), [[np.nan, np.nan], [np.nan, np.nan]], _line(0, 6, 0, 6)],
+        [_line(0, 0, 0, 0), _line(1e9, 0, 1e9, 0), [[np.inf, 0], [0, 0]]],
+    ])
+    probs = np.array([[0.5, np.nan, 0.4], [0.5, 99.0, 0.1]])
+    valid = np.array([[True, False, True], [True, False, False]])
+    out = per_sample_mean_distance_between_modes(pred, probs, k=5, mode_valid=valid)
+    # Sample 0: one pair (modes 0, 2), 6 m. Sample 1: a single valid mode -> 0.0 by definition.
+    assert out.tolist() == [6.0, 0.0]
+
+
+def test_mean_distance_single_mode_is_zero_not_nan():
+    pred = np.array([[_line(3, 4, 5, 6)]])
+    out = per_sample_mean_distance_between_modes(pred, np.ones((1, 1)))
+    assert out.tolist() == [0.0] and np.isfinite(out).all()
+    # k=1 also leaves no pair, whatever the number of modes.
+    pred2 = np.array([[_line(0, 0, 0, 0), _line(5, 0, 5, 0)]])
+    assert per_sample_mean_distance_between_modes(pred2, np.array([[0.5, 0.5]]), k=1).tolist() == [0.0]
+
+
+@pytest.mark.parametrize(
+    ("where", "value"), [("trajectories", np.nan), ("trajectories", np.inf), ("probabilities", np.nan)]
+)
+def test_mean_distance_refuses_non_finite(where, value):
+    pred = np.array([[_line(0, 0, 0, 0), _line(2, 0, 2, 0)]], dtype=float)
+    probs = np.array([[0.6, 0.4]])
+    if where == "trajectories":
+        pred[0, 1, 1, 0] = value
+    else:
+        probs[0, 1] = value
+    with pytest.raises(NonFiniteError, match=where):
+        per_sample_mean_distance_between_modes(pred, probs)
+
+
+def test_mean_distance_refuses_bad_shapes_k_and_empty_batch():
+    pred = np.zeros((2, 3, 4, 2))
+    with pytest.raises(ValueError, match="probabilities"):
+        per_sample_mean_distance_between_modes(pred, np.ones((2, 2)))
+    with pytest.raises(ValueError, match=r"\(B, K, T, 2\)"):
+        per_sample_mean_distance_between_modes(np.zeros((2, 3, 4)), np.ones((2, 3)))
+    with pytest.raises(ValueError, match="k must be"):
+        per_sample_mean_distance_between_modes(pred, np.ones((2, 3)), k=0)
+    with pytest.raises(MissingDataError):
+        mean_distance_between_modes(np.zeros((0, 3, 4, 2)), np.ones((0, 3)))
+
+
+def test_mean_distance_matches_a_loop_over_pairs():
+    pred, probs, _ = random_case(3, b=20, k=8, t=6)
+    valid = np.random.default_rng(3).random((20, 8)) < 0.7
+    valid[:, 0] = True
+    ours = per_sample_mean_distance_between_modes(pred, probs, k=5, mode_valid=valid)
+    for b in range(20):
+        idx = [i for i in np.argsort(-probs[b], kind="stable") if valid[b, i]][:5]
+        d = [np.linalg.norm(pred[b, i] - pred[b, j], axis=-1).mean() for n, i in enumerate(idx) for j in idx[n + 1:]]
+        assert_allclose(ours[b], np.mean(d) if d else 0.0, rtol=1e-12)

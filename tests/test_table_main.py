@@ -1,7 +1,9 @@
 """Tolerance test of the main-results table on the embedded dataset.
 
-`tox -e table_main` regenerates the table into $TABLE_MAIN_CSV and runs this test on it;
-without that variable the table is computed here. The golden copy is
+`tox -e table_main` regenerates the whole table (baselines and the learned rows, trained
+through the run store) into $TABLE_MAIN_CSV and runs this test on it. Without that
+variable (the default suite) only the baseline rows are computed here and compared with
+their golden rows; the learned rows need minutes of training. The golden copy is
 results/embedded/table_main.csv; TRAJSET_ACCEPT_GOLDEN=1 rewrites it (never a test).
 """
 
@@ -10,39 +12,60 @@ import io
 import os
 from pathlib import Path
 
+from bench.registry import LEARNED
 from bench.tables import (
     MAIN,
     RESULTS_DIR,
     build_table,
     compare_to_golden,
+    compare_to_paper,
     format_rows,
     read_csv,
+    read_paper_cells,
     write_atomic,
 )
 
+GOLDEN = RESULTS_DIR / "embedded" / "table_main.csv"
+BASELINES = [r for r in MAIN.rows if r.method not in LEARNED]
 
-def computed_rows(embedded_root):
+
+def computed_rows():
     path = os.environ.get("TABLE_MAIN_CSV")
     if path:
-        return read_csv(Path(path))
-    text = format_rows(MAIN, build_table(MAIN, ("argoverse1", "nuscenes"), {}, {}, seed=0))
-    return list(csv.DictReader(io.StringIO(text)))
+        return read_csv(Path(path)), True
+    text = format_rows(MAIN, build_table(MAIN, ("argoverse1", "nuscenes"), {}, {}, seed=0, rows=BASELINES))
+    return list(csv.DictReader(io.StringIO(text))), False
 
 
 def test_main_table_matches_golden(embedded_root):
-    rows = computed_rows(embedded_root)
-    golden_path = RESULTS_DIR / "embedded" / "table_main.csv"
-    if os.environ.get("TRAJSET_ACCEPT_GOLDEN") == "1":
-        write_atomic(golden_path, format_rows(MAIN, [{**r, **{c: float(r[c]) for c, _ in MAIN.metrics}} for r in rows]))
-    problems = compare_to_golden(rows, read_csv(golden_path), MAIN)
+    rows, whole = computed_rows()
+    if whole and os.environ.get("TRAJSET_ACCEPT_GOLDEN") == "1":
+        metrics = [c for c, _ in MAIN.metrics]
+        write_atomic(GOLDEN, format_rows(MAIN, [{**r, **{c: float(r[c]) for c in metrics}} for r in rows]))
+    golden = read_csv(GOLDEN)
+    if not whole:
+        golden = [r for r in golden if r["method"] not in LEARNED]
+    problems = compare_to_golden(rows, golden, MAIN)
     assert not problems, "\n".join(problems)
-    assert {r["label"] for r in rows} == {"Constant velocity", "Physics oracle"}
+    labels = {r.label for r in (MAIN.rows if whole else BASELINES)}
+    assert {r["label"] for r in rows} == labels
     assert all(r["source"] == "computed by trajset-bench" for r in rows)
+    assert all(r["code_version"] for r in rows)
+
+
+def test_golden_has_every_row_with_provenance():
+    golden = read_csv(GOLDEN)
+    assert {(r["label"], r["dataset"]) for r in golden} == {(r.label, d) for r in MAIN.rows for d in ("argoverse1", "nuscenes")}
+    learned = [r for r in golden if r["method"] in LEARNED]
+    assert learned and all(r["config_hash"] and r["run_key"] for r in learned)
+    sized = [r for r in learned if r["method"] != "mtp"]
+    assert all(int(r["set_size"]) > 0 for r in sized)
+    assert {r["set_size"] for r in sized if r["set_param"] == "size=16"} == {"16"}
 
 
 def test_same_seed_same_csv(embedded_root):
-    a = format_rows(MAIN, build_table(MAIN, ("argoverse1",), {}, {}, seed=0))
-    b = format_rows(MAIN, build_table(MAIN, ("argoverse1",), {}, {}, seed=0))
+    a = format_rows(MAIN, build_table(MAIN, ("argoverse1",), {}, {}, seed=0, rows=BASELINES))
+    b = format_rows(MAIN, build_table(MAIN, ("argoverse1",), {}, {}, seed=0, rows=BASELINES))
     assert a == b
 
 
@@ -51,3 +74,23 @@ def test_paper_csv_is_transcribed():
     assert len(rows) == 10 and all(r["source"].startswith("transcribed from the paper") for r in rows)
     cv = rows[0]
     assert cv["method"] == "Constant velocity" and cv["minADE1_av"] == "2.33" and cv["MR5_2m_ns"] == "0.90"
+
+
+def test_paper_cells_keep_every_row_apart():
+    cells = read_paper_cells(MAIN)
+    for row in MAIN.rows:
+        for dataset in ("argoverse1", "nuscenes"):
+            for _, metric in MAIN.metrics[:4]:
+                assert (row.method, row.set_param, dataset, "val", metric) in cells, (row, dataset, metric)
+    assert cells[("covernet", "eps=1", "argoverse1", "val", "minADE_1")] == 1.75
+    assert cells[("multipath", "size=64", "nuscenes", "val", "minADE_5")] == 1.94
+
+
+def test_compare_to_paper_is_cell_by_cell():
+    rows = [{"label": r.label, "method": r.method, "set_param": r.set_param, "dataset": "argoverse1", "split": "val",
+             "data": "real",
+             "minADE1": "0", "minADE5": "0", "minADE10": "0", "MR5_2m": "0"} for r in MAIN.rows]
+    problems = compare_to_paper(rows, MAIN)
+    assert any("CoverNet (eps = 1 m)" in p and "paper 1.750" in p for p in problems)
+    assert any("MultiPath (16 anchors)" in p for p in problems) and any("MultiPath (64 anchors)" in p for p in problems)
+    assert compare_to_paper([{**r, "data": "embedded"} for r in rows], MAIN) == []

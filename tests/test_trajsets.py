@@ -5,16 +5,18 @@ from __future__ import annotations
 
 import json
 import pickle
+from itertools import islice
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
 from adapters.synthetic.futures import kinematic_futures
-from bench.errors import DataFormatError, SetMismatchError, UnsafePickleError
+from bench.errors import DataFormatError, SetMismatchError, UnknownNameError, UnsafePickleError
 from bench.protocols import ARGOVERSE1, NUSCENES_CHALLENGE
 from bench.trajsets import (
     TrajectorySet,
+    build_trajectory_set,
     coverage,
     fixed_size_cover,
     greedy_cover,
@@ -148,3 +150,143 @@ def test_cli_sets_build_and_info(embedded_root, tmp_path, capsys):
     assert "cannot be used with nuscenes_challenge" in capsys.readouterr().err
     assert main(["sets", "build", "--dataset", "argoverse1", "--out", str(tmp_path / "x.npz")]) == 2
     assert "needs --epsilon (metres) or --size" in capsys.readouterr().err
+
+
+# --- candidate pools (issue 9, section 4) ---------------------------------------------------
+
+
+def brute_cover_ok(x, idx, eps):
+    """Every trajectory within eps of some member, by brute force over all members."""
+    d = np.min(np.stack([trajectory_distance(x, x[k][None]) for k in idx]), axis=0)
+    return bool((d <= eps).all())
+
+
+@pytest.mark.parametrize("pool", ["uncovered", "all"])
+@pytest.mark.parametrize("eps", [1.0, 3.0])
+def test_both_pools_give_exact_distinct_deterministic_covers(futures, pool, eps):
+    idx = greedy_cover(futures, eps, seed=0, pool=pool)
+    assert brute_cover_ok(futures, idx, eps) and coverage(futures[idx], futures, eps).all()
+    assert np.unique(idx).size == idx.size  # no candidate picked twice
+    assert np.array_equal(idx, greedy_cover(futures, eps, seed=0, pool=pool))
+    # greedy stops at a cover: dropping the last pick leaves something uncovered
+    assert not coverage(futures[idx[:-1]], futures, eps).all()
+
+
+def test_default_pool_is_uncovered(futures):
+    assert np.array_equal(greedy_cover(futures, 2.0, seed=1), greedy_cover(futures, 2.0, seed=1, pool="uncovered"))
+    assert fixed_size_cover(futures, 16, seed=0)[1] == fixed_size_cover(futures, 16, seed=0, pool="uncovered")[1]
+
+
+def offset_lines(offsets):
+    """Two-point trajectories (agent frame, metres) translated by `offsets`: delta between
+    two of them is the Euclidean distance between their offsets."""
+    o = np.asarray(offsets, dtype=np.float64)
+    return np.stack([o, o + [0.0, 1.0]], axis=1)
+
+
+# A hand-built instance where the textbook pool is larger (eps 1 m; offsets in metres):
+# c = (0, 0.9) with five points C around (0, 1.6) and w = (0, 0) is the unique best first pick
+# (score 7: itself, w and C; w scores 6, a C point 6, an A or B point at most 4). Left are the
+# clusters A = {0.7, 0.9, 1.3} and B = {-0.7, -0.9, -1.3} on the x-axis, each a clique. The
+# `uncovered` pool must pick inside A or B (score 3) and then the other cluster: 3 members.
+# The `all` pool picks the covered w (score 4: 0.7, 0.9, -0.7, -0.9), which leaves 1.3 and -1.3
+# (2.6 m apart) for two more picks: 4 members. Every step has a unique best score (or ties
+# that lead to the same count), so the sizes hold for every shuffle seed.
+POOL_COUNTEREXAMPLE = [(0.0, 0.9), *[(dx, 1.6) for dx in (-0.2, -0.1, 0.0, 0.1, 0.2)], (0.0, 0.0),
+                       (0.7, 0.0), (0.9, 0.0), (1.3, 0.0), (-0.7, 0.0), (-0.9, 0.0), (-1.3, 0.0)]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_textbook_pool_is_not_always_smaller(seed):
+    x = offset_lines(POOL_COUNTEREXAMPLE)
+    uncovered = greedy_cover(x, 1.0, seed=seed, pool="uncovered")
+    textbook = greedy_cover(x, 1.0, seed=seed, pool="all")
+    assert uncovered.size == 3 and textbook.size == 4
+    assert uncovered[0] == textbook[0] == 0  # both start at c
+    assert textbook[1] == 6  # the already covered w
+    assert brute_cover_ok(x, uncovered, 1.0) and brute_cover_ok(x, textbook, 1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_textbook_pool_smaller_on_kinematic_futures(seed):
+    # empirical, not a theorem (see the counterexample above): on these seeded futures the
+    # textbook pool gives at most as many members, and strictly fewer somewhere
+    x = kinematic_futures(1500, 30, 10.0, seed=seed)
+    sizes = [(greedy_cover(x, eps, pool="all").size, greedy_cover(x, eps, pool="uncovered").size)
+             for eps in (1.0, 2.0, 3.0)]
+    assert all(a <= u for a, u in sizes) and any(a < u for a, u in sizes)
+
+
+def test_fixed_size_cover_with_textbook_pool(futures):
+    idx, eps = fixed_size_cover(futures, 16, seed=0, pool="all")
+    assert idx.size == 16 and np.unique(idx).size == 16 and eps > 0
+    # at a slightly larger radius the textbook cover needs no more than 16 picks
+    assert greedy_cover(futures, eps * 1.05, seed=0, max_size=17, pool="all").size <= 17
+
+
+def test_unknown_pool_and_method_are_refused(futures):
+    with pytest.raises(UnknownNameError, match=r"unknown trajectory-set pool 'everything'; known pools: uncovered, all"):
+        greedy_cover(futures, 2.0, pool="everything")  # type: ignore[arg-type]
+
+    def no_samples():
+        raise AssertionError("samples were read before the names were checked")
+        yield
+
+    with pytest.raises(UnknownNameError, match=r"pool 'textbook'; known pools: uncovered, all"):
+        build_trajectory_set(no_samples(), ARGOVERSE1, dataset="argoverse1", epsilon_m=2.0,
+                             pool="textbook")  # type: ignore[arg-type]
+    with pytest.raises(UnknownNameError, match=r"method 'kmedoids'; known methods: greedy, kmeans"):
+        build_trajectory_set(no_samples(), ARGOVERSE1, dataset="argoverse1", size=8,
+                             method="kmedoids")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="applies to greedy sets only"):
+        build_trajectory_set(no_samples(), ARGOVERSE1, dataset="argoverse1", size=8, method="kmeans", pool="all")
+    with pytest.raises(UnknownNameError, match="unknown trajectory-set method 'spline'"):
+        TrajectorySet(futures[:2], 2.0, "spline", "argoverse1", "argoverse1", 10.0, 30, 2)
+
+
+def _rewrite_metadata(src, dst, edit):
+    with np.load(src) as z:
+        meta = json.loads(bytes(z["metadata"]).decode())
+        traj = z["trajectories"]
+    edit(meta)
+    np.savez(dst, trajectories=traj, metadata=np.frombuffer(json.dumps(meta).encode(), np.uint8))
+
+
+def test_pool_metadata_round_trip_and_old_files(embedded_root, tmp_path):
+    from bench.harness import open_dataset
+
+    samples = list(islice(open_dataset("argoverse1", None, "train"), 120))
+    built = {pool: build_trajectory_set(samples, ARGOVERSE1, dataset="argoverse1", epsilon_m=1.0, pool=pool)
+             for pool in ("uncovered", "all")}
+    for pool, ts in built.items():
+        assert ts.pool == pool and ts.metadata()["pool"] == pool and ts.extra["coverage"] == 1.0
+        save_trajectory_set(ts, tmp_path / f"{pool}.npz")
+        back = load_trajectory_set(tmp_path / f"{pool}.npz", ARGOVERSE1)
+        assert back.pool == pool and back.size == ts.size and back.method == "greedy"
+    truncated = build_trajectory_set(samples, ARGOVERSE1, dataset="argoverse1", size=8, pool="all")
+    save_trajectory_set(truncated, tmp_path / "t.npz")
+    assert load_trajectory_set(tmp_path / "t.npz").pool == "all"
+    km = build_trajectory_set(samples, ARGOVERSE1, dataset="argoverse1", size=8, method="kmeans")
+    save_trajectory_set(km, tmp_path / "km.npz")
+    assert km.pool is None and load_trajectory_set(tmp_path / "km.npz").pool is None
+
+    # a file written before the option has no `pool` key: a greedy one reads as `uncovered`
+    def drop(meta):
+        del meta["pool"]
+
+    _rewrite_metadata(tmp_path / "uncovered.npz", tmp_path / "old.npz", drop)
+    _rewrite_metadata(tmp_path / "km.npz", tmp_path / "old_km.npz", drop)
+    assert load_trajectory_set(tmp_path / "old.npz", ARGOVERSE1).pool == "uncovered"
+    assert load_trajectory_set(tmp_path / "old_km.npz").pool is None
+
+    cases = [({"pool": "everything"}, "uncovered.npz", r"unknown pool 'everything'; known pools: uncovered, all"),
+             ({"pool": 3}, "uncovered.npz", r"unknown pool 3; known pools"),
+             ({"pool": "all"}, "km.npz", "a kmeans set records pool 'all'"),
+             ({"method": "spline"}, "uncovered.npz",
+              r"unknown method 'spline'; known methods: greedy, greedy_truncated, kmeans, devkit_pkl")]
+    for i, (change, src, message) in enumerate(cases):
+        bad = tmp_path / f"bad{i}.npz"
+        _rewrite_metadata(tmp_path / src, bad, lambda meta, change=change: meta.update(change))
+        with pytest.raises(DataFormatError, match=message) as info:
+            load_trajectory_set(bad)
+        assert str(bad) in str(info.value)

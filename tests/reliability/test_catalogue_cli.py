@@ -69,7 +69,7 @@ def test_features_out_overlapping_the_dataroot(where, cli, embedded_root):
 def test_table_out_overlapping_the_dataroot(where, cli, embedded_root):
     out = {"equal": embedded_root, "inside": embedded_root / "argoverse1" / "tables", "containing": embedded_root.parent}[where]
     snap = Snapshot(embedded_root)
-    assert_user_error(cli(["table", "main", "--datasets", "argoverse1", "--out", out]), "dataroot")
+    assert_user_error(cli(["table", "main", "--datasets", "argoverse1", "--methods", "cv", "--out", out]), "dataroot")
     snap.assert_unchanged()
 
 
@@ -125,7 +125,7 @@ def test_out_under_a_file(command, cli, tmp_path, embedded_root):
     argv = {"raster": ["raster", *AV1, "--index", "0", "--out", out],
             "sets": ["sets", "build", *AV1, "--epsilon", "2", "--out", out],
             "features": ["features", "build", *AV1, "--preset", "tiny", "--out", out],
-            "table": ["table", "main", "--datasets", "argoverse1", "--out", blocker / "sub"],
+            "table": ["table", "main", "--datasets", "argoverse1", "--methods", "cv", "--out", blocker / "sub"],
             "generate": ["data", "generate", "--out", out]}[command]
     snap = Snapshot(tmp_path)
     assert_user_error(cli(argv), "is a file")
@@ -144,14 +144,14 @@ def test_file_out_that_is_a_folder(command, cli, user_folder, embedded_root):
 def test_table_out_refuses_a_foreign_csv(cli, user_folder, embedded_root):
     (user_folder / "table_main.csv").write_text("my,own\n1,2\n")
     snap = Snapshot(user_folder)
-    assert_user_error(cli(["table", "main", "--datasets", "argoverse1", "--out", user_folder]), "table_main.csv",
+    assert_user_error(cli(["table", "main", "--datasets", "argoverse1", "--methods", "cv", "--out", user_folder]), "table_main.csv",
                       "not a trajset-bench table")
     snap.assert_unchanged()
 
 
 def test_table_writes_into_a_new_marked_folder(cli, tmp_path, embedded_root):
     out = tmp_path / "tables" / "embedded"
-    assert_success(cli(["table", "main", "--datasets", "argoverse1", "--out", out]))
+    assert_success(cli(["table", "main", "--datasets", "argoverse1", "--methods", "cv", "--out", out]))
     assert (out / "table_main.csv").is_file() and (out / ".trajset-bench.json").is_file()
 
 
@@ -167,9 +167,13 @@ def test_full_disk_leaves_nothing_and_keeps_the_old_file(command, cli, tmp_path,
     earlier.write_bytes(b"table,label,method,dataset,split,protocol,data,flavour,seed,samples\n")
     argv = {"raster": ["raster", *AV1, "--index", "0", "--preset", "tiny", "--out", earlier],
             "sets": ["sets", "build", *AV1, "--epsilon", "3", "--out", earlier],
-            "table": ["table", "main", "--datasets", "argoverse1", "--out", out_dir]}[command]
+            "table": ["table", "main", "--datasets", "argoverse1", "--methods", "cv", "--out", out_dir]}[command]
+
+    real_replace = os.replace
 
     def full(src, dst):
+        if Path(dst).name != name:
+            return real_replace(src, dst)
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
 
     monkeypatch.setattr(bench.atomic.os, "replace", full)
@@ -185,7 +189,7 @@ def test_read_only_folder(command, cli, tmp_path, embedded_root):
     ro.mkdir()
     ro.chmod(0o555)
     argv = {"raster": ["raster", *AV1, "--index", "0", "--out", ro / "r.png"],
-            "table": ["table", "main", "--datasets", "argoverse1", "--out", ro],
+            "table": ["table", "main", "--datasets", "argoverse1", "--methods", "cv", "--out", ro],
             "features": ["features", "build", *AV1, "--preset", "tiny", "--out", ro / "cache"]}[command]
     try:
         assert_user_error(cli(argv), "not writable")
@@ -248,6 +252,7 @@ def test_bad_numeric_option(argv, value, option, cli, tmp_path, monkeypatch):
     pytest.param(["sets"], id="missing-subcommand"),
     pytest.param(["eval", "--dataset", "argoverse1", "--method", "cv", "--flavour", "imaginary"], id="unknown-flavour"),
     pytest.param(["table", "nope"], id="unknown-table"),
+    pytest.param(["table", "main", "--methods", "lstm"], id="unknown-table-method"),
     pytest.param(["eval", "--dataset", "argoverse1"], id="no-method"),
     pytest.param(["sets", "build", "--dataset", "argoverse1", "--out", "x.npz"], id="greedy-without-epsilon"),
 ])

@@ -392,6 +392,29 @@ def test_train_bad_backbone_weights(option, make, needles, embedded_root, tmp_pa
     snap.assert_unchanged()
 
 
+@pytest.mark.parametrize("how", ["option", "config"])
+def test_train_imagenet_weights_offline(how, embedded_root, tmp_path, cli, monkeypatch):
+    """`imagenet` with an empty torch hub cache and no network: one line naming the file
+    torchvision expects and the two alternatives, before anything is cached, and the
+    empty cache folders torch.hub would make are not left behind."""
+    import socket
+
+    def refuse(*args: Any, **kwargs: Any) -> Any:
+        raise OSError("network disabled by the test")
+
+    monkeypatch.setattr(socket, "create_connection", refuse)  # never a download, online or not
+    monkeypatch.setattr(socket, "getaddrinfo", refuse)
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    extra = {"backbone_weights": "imagenet"} if how == "config" else {}
+    config = write_config(tmp_path, {"backbone": "resnet18", **extra})
+    option = ["--backbone-weights", "imagenet"] if how == "option" else []
+    snap = Snapshot(tmp_path)
+    assert_user_error(cli(["train", "--config", config, "--out", tmp_path / "out", *option]),
+                      str(tmp_path / "torch" / "hub" / "checkpoints" / "resnet18-f37072fd.pth"),
+                      "ResNet18_Weights.IMAGENET1K_V1", "--backbone-weights FILE", "--backbone-weights none")
+    snap.assert_unchanged()
+
+
 def _saved(path: Path, obj: Any) -> Path:
     torch.save(obj, path)
     return path

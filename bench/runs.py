@@ -1,0 +1,97 @@
+"""The run store: every trained model a table needs, trained once and found again.
+
+A run is keyed by a hash of the resolved config, the data's identity and the code version
+(`bench.provenance.code_version`). `ensure_run(config)` returns the run folder, training it
+only when no complete run with that key exists (an interrupted one is resumed from its
+checkpoint), so two tables that share a model train it once and rebuilding a CSV never
+retrains. A complete run's `run.json` records its provenance: key, config hash, code
+version, git SHA, package versions, dataset, dataroot, splits, sample counts, seed, date.
+
+The store lives in `$TRAJSET_BENCH_RUNS`, else `$TRAJSET_BENCH_CACHE/runs` (default
+`~/.cache/trajset-bench/runs`); each run folder carries the suite's `run` marker.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any, Final
+
+from bench.atomic import write_text_atomic
+from bench.jsonio import read_json_object
+from bench.provenance import code_version, provenance
+from bench.train_config import TrainConfig
+from bench.validate import dumps_strict
+
+RUNS_ENV: Final = "TRAJSET_BENCH_RUNS"
+
+
+def store_dir() -> Path:
+    """The run store folder (see the module docstring)."""
+    if env := os.environ.get(RUNS_ENV):
+        return Path(env)
+    base = Path(os.environ.get("TRAJSET_BENCH_CACHE", Path.home() / ".cache" / "trajset-bench"))
+    return base / "runs"
+
+
+def config_hash(config: TrainConfig) -> str:
+    """16 hex digits of SHA-256 over the config's canonical JSON."""
+    return hashlib.sha256(config.to_json().encode()).hexdigest()[:16]
+
+
+def data_identity(dataset: str, dataroot: str | Path | None) -> dict[str, Any]:
+    """What identifies a run's data: the embedded generator's version and seed, or the
+    real dataroot's resolved path."""
+    if dataroot is None:
+        from adapters.synthetic.generate import GENERATOR_VERSION
+
+        return {"dataset": dataset, "data": "embedded", "generator_version": GENERATOR_VERSION, "seed": 0}
+    return {"dataset": dataset, "data": "real", "dataroot": str(Path(dataroot).expanduser().resolve())}
+
+
+def run_key(config: TrainConfig, dataroot: str | Path | None) -> str:
+    """16 hex digits identifying (config, data, code)."""
+    ident = {"config": config_hash(config), "data": data_identity(config.dataset, dataroot), "code": code_version()}
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def run_dir_for(config: TrainConfig, dataroot: str | Path | None, store: Path | None = None) -> Path:
+    """`<store>/<config name>-<dataset>-seed<seed>-<key>`."""
+    root = store if store is not None else store_dir()
+    return root / f"{config.name}-{config.dataset}-seed{config.seed}-{run_key(config, dataroot)}"
+
+
+def is_complete(run_dir: Path) -> bool:
+    """Whether `run_dir` holds a finished run recorded by `ensure_run`."""
+    path = run_dir / "run.json"
+    if not (run_dir / "final.pt").is_file() or not path.is_file():
+        return False
+    try:
+        return read_json_object(path, what="run metadata").get("complete") is True
+    except Exception:  # noqa: BLE001 - an unreadable record means: not complete, train again
+        return False
+
+
+def ensure_run(config: TrainConfig, dataroot: str | Path | None = None, *, store: Path | None = None,
+               progress: bool = False) -> Path:
+    """The folder of the complete run of `config` on `dataroot` (None: the embedded dataset),
+    trained now only when the store has none; an interrupted one is resumed."""
+    from bench.training import train_run
+
+    run_dir = run_dir_for(config, dataroot, store)
+    if is_complete(run_dir):
+        return run_dir
+    resume = (run_dir / "checkpoint.pt").is_file()
+    summary = train_run(config, run_dir, dataroot=dataroot, resume=resume, progress=progress)
+    if int(os.environ.get("RANK", "0")) == 0:
+        from bench.feature_cache import read_cache_meta
+
+        record = read_json_object(run_dir / "run.json", what="run metadata")
+        samples = {split: int(read_cache_meta(run_dir / "features" / split)[0]["count"]) for split in ("train", "val")}
+        record.update(complete=True, samples=samples, key=run_key(config, dataroot), config_hash=config_hash(config),
+                      data_identity=data_identity(config.dataset, dataroot), seed=config.seed,
+                      weights_origin=summary["weights_origin"], epochs=summary["epochs"], **provenance())
+        write_text_atomic(run_dir / "run.json", dumps_strict(record, indent=1) + "\n")
+    return run_dir

@@ -1,0 +1,72 @@
+"""A finished run as a method: the same `bench.method.Method` contract as the baselines.
+
+`TrainedMethod(protocol, run_dir=..., map_loader=...)` draws each sample's raster with the
+run's raster preset, runs the trained trunk and the head's decoding, keeps the 10 most
+likely modes and maps them from the agent frame to the global frame. So a run scores
+through `bench.harness.evaluate_method` on any split of its dataset, exactly as a baseline
+does; on the run's own cached validation split it gives the same numbers as
+`bench.training.evaluate_run` (tested).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from bench.errors import SetMismatchError
+from bench.method import Method, PredictionBatch
+from bench.protocols import Protocol
+from bench.raster import Rasterizer, get_raster_config
+from bench.schema import MapGeometry, MapRef, Sample
+from methods.data import image_tensor
+
+TOP_MODES = 10  # as bench.training.evaluate_run: metrics and DAC look at the 10 most likely modes
+
+
+class TrainedMethod(Method):
+    """The predictions of the run in `run_dir` (see the module docstring).
+
+    Args:
+        protocol: the protocol of the split to predict; it must be the run's.
+        seed: unused (a trained model is deterministic), kept for the contract.
+        run_dir: a finished run folder (`trajset-bench train`, or the run store).
+        map_loader: the adapter's `load_map`, for the rasters.
+    """
+
+    name: ClassVar[str] = "run"
+    needs_maps: ClassVar[bool] = True
+
+    def __init__(self, protocol: Protocol, *, seed: int = 0, run_dir: Path | str,
+                 map_loader: Callable[[MapRef], MapGeometry]) -> None:
+        super().__init__(protocol, seed=seed)
+        from bench.training import load_trained
+
+        self.run_dir = Path(run_dir)
+        self.config, self.head, self.trunk, self.meta = load_trained(self.run_dir)
+        if self.meta["protocol"] != protocol.name:
+            raise SetMismatchError(f"the run was trained under protocol {self.meta['protocol']}, not {protocol.name}",
+                                   path=self.run_dir / "run.json")
+        self.rasterizer = Rasterizer(get_raster_config(self.config.raster), map_loader)
+        self.last_diagnostics: dict[str, Any] = {}
+
+    @torch.no_grad()
+    def predict(self, samples: Sequence[Sample]) -> PredictionBatch:
+        """(B, 10, T, 2) global-frame modes and (B, 10) probabilities (of the kept modes,
+        summing to 1), most likely first."""
+        images = torch.stack([image_tensor(self.rasterizer.render(s)) for s in samples])
+        states = torch.tensor([[s.speed_mps, s.accel_mps2, s.yaw_rate_radps] for s in samples], dtype=torch.float32)
+        outputs = self.trunk(images, states)
+        traj, probs = self.head.decode(outputs)
+        k = min(TOP_MODES, probs.shape[1])
+        top = torch.argsort(-probs, dim=1, stable=True)[:, :k]
+        rows = torch.arange(probs.shape[0])[:, None]
+        agent = traj[rows, top].double().numpy()
+        world = np.stack([s.to_global(agent[b]) for b, s in enumerate(samples)])
+        self.last_diagnostics = {key: v.double().numpy() for key, v in self.head.diagnostics(outputs).items()}
+        kept = probs[rows, top].double().numpy()
+        # the kept modes' probabilities, renormalised to sum to 1 (ranks, hence metrics, unchanged)
+        return PredictionBatch(world, kept / kept.sum(1, keepdims=True))

@@ -1,0 +1,99 @@
+"""The run store: a run is trained once per (config, data, code), found again, resumed
+when interrupted, and records its provenance; a table row built from a run carries it."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from bench.runs import config_hash, data_identity, ensure_run, is_complete, run_dir_for, run_key
+from bench.train_config import TrainConfig
+
+pytest.importorskip("torch")
+
+TINY = TrainConfig(name="store-test", method="covernet", raster="tiny", hidden=64, epochs=1, set_epsilon_m=3.0)
+
+
+def test_keys_change_with_config_data_and_code(monkeypatch, tmp_path):
+    import bench.runs
+
+    key = run_key(TINY, None)
+    assert key == run_key(TINY, None) and len(key) == 16
+    assert run_key(replace(TINY, seed=1), None) != key
+    assert run_key(replace(TINY, set_epsilon_m=2.0), None) != key
+    assert run_key(TINY, tmp_path) != key  # real data is another identity than the embedded one
+    assert data_identity("argoverse1", None)["data"] == "embedded"
+    monkeypatch.setattr(bench.runs, "code_version", lambda: "0" * 16)
+    assert run_key(TINY, None) != key
+    assert config_hash(TINY) != config_hash(replace(TINY, lr=1e-4))
+
+
+def test_ensure_run_trains_once_and_records_provenance(embedded_root, tmp_path, monkeypatch):
+    import bench.training
+
+    store = tmp_path / "runs"
+    run = ensure_run(TINY, store=store)
+    assert run == run_dir_for(TINY, None, store) and is_complete(run)
+    record = json.loads((run / "run.json").read_text())
+    assert record["complete"] is True and record["key"] == run_key(TINY, None)
+    assert record["config_hash"] == config_hash(TINY) and record["seed"] == 0
+    assert record["samples"] == {"train": 200, "val": 100}
+    assert record["code_version"] and record["packages"]["torch"] and record["date"].endswith("Z")
+    assert record["data_identity"]["data"] == "embedded" and "weights_origin" in record
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a complete run must not be trained again")
+
+    monkeypatch.setattr(bench.training, "train_run", refuse)
+    assert ensure_run(TINY, store=store) == run
+
+
+def test_an_interrupted_run_is_resumed(embedded_root, tmp_path, monkeypatch):
+    import bench.training
+
+    store = tmp_path / "runs"
+    config = replace(TINY, epochs=2)
+    run = ensure_run(config, store=store)
+    (run / "final.pt").unlink()  # as if killed after the last checkpoint
+    assert not is_complete(run)
+    calls = []
+    real = bench.training.train_run
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs["resume"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(bench.training, "train_run", spy)
+    assert ensure_run(config, store=store) == run and calls == [True] and is_complete(run)
+
+
+def test_a_learned_table_row_comes_from_the_store(embedded_root, tmp_path, monkeypatch):
+    from bench import tables
+
+    monkeypatch.setattr(tables, "EMBEDDED_EPOCHS", 1)
+    row = tables.Row("CoverNet (eps = 3 m)", "covernet", (("set_epsilon_m", 3.0), ("set_size", None)), "eps=3")
+    monkeypatch.setattr(tables, "row_config", lambda r, d, p="embedded", seed=0: replace(
+        TINY, name="row-test", dataset=d, seed=seed, **dict(r.params)))
+    out = tables.build_table(tables.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
+    (record,) = out
+    assert record["method"] == "covernet" and record["set_param"] == "eps=3" and int(record["set_size"]) > 0
+    assert record["samples"] == 100 and 0 < record["minADE1"] < 20 and record["run_key"] and record["config_hash"]
+    again = tables.build_table(tables.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
+    assert again == out  # found again, scored the same
+
+
+def test_a_run_scores_through_the_harness_as_evaluate_run_does(embedded_root, tmp_path):
+    """One contract: the run as a `Method` under `evaluate_method` (rasters drawn from the
+    samples) gives `evaluate_run`'s numbers (rasters from the run's cache)."""
+    from bench.harness import evaluate_method, open_dataset
+    from bench.training import evaluate_run
+
+    run = ensure_run(TINY, store=tmp_path / "runs")
+    adapter = open_dataset("argoverse1", None, "val")
+    via_harness = evaluate_method(adapter, "run", method_options={"run_dir": run}).metrics
+    via_cache = evaluate_run(run)
+    for key in ("minADE_1", "minADE_5", "minADE_10", "minFDE_1", "MissRate_5_2", "DAC_1", "DAC_5"):
+        assert via_harness[key] == pytest.approx(via_cache[key], abs=1e-6), key
+    assert via_harness["samples"] == via_cache["samples"] == 100

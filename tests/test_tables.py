@@ -1,0 +1,73 @@
+"""Every table spec: its rows resolve to registered methods and valid configs, the paper
+has a cell for each row it prints, and (slow: `tox -e tables`, nightly) the regenerated
+CSV matches its golden copy in results/embedded/ within the spec's tolerances."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from pathlib import Path
+
+import pytest
+
+from bench.registry import LEARNED, METHODS
+from bench.tables import (
+    RESULTS_DIR,
+    TABLES,
+    build_table,
+    compare_to_golden,
+    format_rows,
+    read_csv,
+    read_paper_cells,
+    row_config,
+)
+
+
+@pytest.mark.parametrize("name", sorted(TABLES))
+def test_rows_resolve(name):
+    spec = TABLES[name]
+    assert len({(r.label, r.set_param) for r in spec.rows}) == len(spec.rows), "rows must be distinct"
+    for row in spec.rows:
+        assert row.method in METHODS or row.method in LEARNED, row
+        if row.method in LEARNED:
+            for dataset in spec.default_datasets:
+                for profile in ("embedded", "paper"):
+                    config = row_config(row, dataset, profile)  # validated when built
+                    assert config.method == row.method and config.dataset == dataset
+    assert {c for c, _ in spec.tolerance} | {c for c, _ in spec.learned_tolerance} <= {
+        *(c for c, _ in spec.metrics), "samples", "set_size"}
+
+
+@pytest.mark.parametrize("name", sorted(TABLES))
+def test_the_paper_has_a_cell_for_every_row_it_prints(name):
+    spec = TABLES[name]
+    cells = read_paper_cells(spec)
+    printed = {(m, p, d) for (m, p, d, _split, _metric) in cells}
+    if name == "test":  # the paper's rows are on the test server; ours on val, labelled so
+        assert {(r.method, r.set_param) for r in spec.rows} <= {(m, p) for m, p, _ in printed}
+        return
+    for row in spec.rows:
+        for dataset in spec.default_datasets:
+            assert (row.method, row.set_param, dataset) in printed, (row.label, dataset)
+
+
+def test_learned_rows_share_runs_across_tables():
+    """The residual figure's MultiPath rows are the main table's: one run each."""
+    main = {(r.method, r.params) for r in TABLES["main"].rows}
+    assert all((r.method, r.params) in main for r in TABLES["residuals"].rows)
+    assert row_config(TABLES["residuals"].rows[0], "argoverse1") == row_config(TABLES["main"].rows[3], "argoverse1")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(set(TABLES) - {"main"}))
+def test_table_matches_golden(name, embedded_root):
+    spec = TABLES[name]
+    folder = os.environ.get("TABLES_DIR")
+    if folder:
+        rows = read_csv(Path(folder) / f"{spec.name}.csv")
+    else:
+        text = format_rows(spec, build_table(spec, spec.default_datasets, {}, {}, seed=0))
+        rows = list(csv.DictReader(io.StringIO(text)))
+    problems = compare_to_golden(rows, read_csv(RESULTS_DIR / "embedded" / f"{spec.name}.csv"), spec)
+    assert not problems, "\n".join(problems)
