@@ -154,7 +154,7 @@ def polygon_contains(geometry: MapGeometry, points_xy: NDArrayFloat) -> NDArrayB
     return np.asarray(shapely.contains_xy(region, flat[:, 0], flat[:, 1]), dtype=bool).reshape(pts.shape[:-1])
 
 
-def offroad_labels(set_agent_xy: NDArrayFloat, present_xy: NDArrayFloat, present_yaw: float,
+def onroad_labels(set_agent_xy: NDArrayFloat, present_xy: NDArrayFloat, present_yaw: float,
                    raster: DrivableRaster) -> NDArrayBool:
     """(K,) r[k] for the off-road loss: True when set trajectory k, placed at the sample
     (agent frame -> global), lies wholly in the drivable area; the points rule of

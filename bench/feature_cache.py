@@ -23,7 +23,7 @@ from typing import Any, BinaryIO, Final
 import numpy as np
 
 from bench.atomic import atomic_dir
-from bench.drivable import DrivableRaster, offroad_labels
+from bench.drivable import DrivableRaster, onroad_labels
 from bench.errors import DataFormatError, MissingDataError, MissingMapError
 from bench.jsonio import JsonType, check_fields, read_json_list, read_json_object
 from bench.raster import RasterConfig, Rasterizer
@@ -71,7 +71,7 @@ def build_feature_cache(
                     if s.map_ref is None:
                         raise MissingMapError(f"sample {s.key} has no map, so off-road labels cannot be computed",
                                               dataset=s.dataset)
-                    r = offroad_labels(trajectory_set.trajectories, s.present_xy, s.present_yaw, drivable(s.map_ref))
+                    r = onroad_labels(trajectory_set.trajectories, s.present_xy, s.present_yaw, drivable(s.map_ref))
                     files["onroad.u8"].write(r.astype(np.uint8).tobytes())
                 keys.append(s.key)
                 map_refs.append(None if s.map_ref is None else asdict(s.map_ref))

@@ -217,25 +217,3 @@ class Sample:
     def future_agent_xy(self) -> NDArrayFloat:
         """(T, 2) ground-truth future in the agent frame."""
         return self.to_agent(self.future_xy)
-
-
-@dataclass(frozen=True)
-class Prediction:
-    """A multimodal prediction for one sample.
-
-    Attributes:
-        trajectories_xy: (K, T, 2) global-frame positions for the T future frames.
-        probabilities: (K,) mode probabilities, summing to 1.
-    """
-
-    trajectories_xy: NDArrayFloat
-    probabilities: NDArrayFloat
-
-    def __post_init__(self) -> None:
-        traj = np.ascontiguousarray(self.trajectories_xy, dtype=np.float64)
-        if traj.ndim != 3 or traj.shape[-1] != 2:
-            raise ValueError(f"Prediction.trajectories_xy: expected (K, T, 2), got {traj.shape}")
-        probs = _frozen(self.probabilities, np.float64, (traj.shape[0],), "Prediction.probabilities")
-        traj.setflags(write=False)
-        object.__setattr__(self, "trajectories_xy", traj)
-        object.__setattr__(self, "probabilities", probs)

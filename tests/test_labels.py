@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from adapters.synthetic.futures import kinematic_futures
-from bench.drivable import offroad_labels, polygon_contains, rasterize_drivable
+from bench.drivable import onroad_labels, polygon_contains, rasterize_drivable
 from bench.schema import MapGeometry
 
 # a 10 m wide road along +x; north of it (y > 5) a building block, i.e. not drivable
@@ -22,10 +22,10 @@ def test_straight_is_on_road_and_turn_into_building_is_off():
     t = np.arange(1, 13)[:, None] / 2.0
     straight = np.concatenate([np.zeros_like(t), 8.0 * t], 1)  # agent frame: +y is ahead
     left_turn = straight + np.concatenate([-(t**2) * 0.5, np.zeros_like(t)], 1)  # drifts left (north) off the road
-    r = offroad_labels(np.stack([straight, left_turn]), np.array([0.0, -1.75]), 0.0, raster)
+    r = onroad_labels(np.stack([straight, left_turn]), np.array([0.0, -1.75]), 0.0, raster)
     assert r.tolist() == [True, False]
     # the same trajectory 90 degrees off the road's heading leaves it at once
-    assert offroad_labels(straight[None], np.array([0.0, -1.75]), np.pi / 2, raster).tolist() == [False]
+    assert onroad_labels(straight[None], np.array([0.0, -1.75]), np.pi / 2, raster).tolist() == [False]
 
 
 def test_mask_lookup_agrees_with_exact_polygons_on_real_av2(shared_data):
@@ -38,7 +38,7 @@ def test_mask_lookup_agrees_with_exact_polygons_on_real_av2(shared_data):
     for s in samples:
         raster = adapter.drivable_raster(s.map_ref)
         geometry = adapter.load_map(s.map_ref)
-        ours.append(offroad_labels(candidates, s.present_xy, s.present_yaw, raster))
+        ours.append(onroad_labels(candidates, s.present_xy, s.present_yaw, raster))
         global_xy = s.to_global(candidates)
         exact.append(polygon_contains(geometry, global_xy).all(-1))
     ours_a, exact_a = np.concatenate(ours), np.concatenate(exact)
@@ -63,7 +63,7 @@ def test_feature_cache_round_trip(embedded_root, tmp_path):
     cache = FeatureCache(tmp_path / "cache")
     assert n == len(cache) == 12 and cache.keys == [s.key for s in samples]
     assert np.array_equal(cache.rasters[3], rasterizer.render(samples[3]))
-    want = offroad_labels(ts.trajectories, samples[5].present_xy, samples[5].present_yaw,
+    want = onroad_labels(ts.trajectories, samples[5].present_xy, samples[5].present_yaw,
                           adapter.drivable_raster(samples[5].map_ref))
     assert np.array_equal(cache.onroad[5].astype(bool), want)
     assert np.allclose(cache.futures[7], samples[7].future_agent_xy, atol=1e-4)
