@@ -25,28 +25,12 @@ from bench.metrics import DEFAULT_KS, per_sample_dac, per_sample_displacement
 from bench.registry import get_dataset, get_method
 from bench.schema import MapRef, Sample
 from bench.typing import NDArrayAny, NDArrayBool, NDArrayFloat
-from bench.validate import MAX_ABS_COORD_M, describe_value
+from bench.validate import MAX_ABS_COORD_M, describe_value, first_bad_index
 
 EMBEDDED_DATASETS = ("nuscenes", "argoverse1", "argoverse2")
 BATCH_SIZE = 256
 DAC_KS = (1, 5, 6, 10)  # 6: Argoverse's official K; the rest match the displacement metrics
 DacMode = Literal["auto", "on", "off"]
-
-
-def first_bad_index(values: NDArrayAny, *, limit: float | None = None,
-                    mask: NDArrayBool | None = None) -> tuple[int, ...] | None:
-    """The index of the first NaN, infinity or (with `limit`) magnitude beyond `limit` in
-    `values`, looking only where `mask` (broadcast over the leading axes) is True; None when
-    there is none. One vectorised pass: `|v| <= limit` is False for NaN and infinities."""
-    a = np.asarray(values, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(a) if limit is None else ~(np.abs(a) <= limit)
-    if mask is not None:
-        m = np.asarray(mask, dtype=bool)
-        bad &= m.reshape(m.shape + (1,) * (a.ndim - m.ndim))
-    if not bad.any():
-        return None
-    return tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), a.shape))
 
 
 def _point(index: Sequence[int]) -> str:

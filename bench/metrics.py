@@ -159,14 +159,8 @@ def _check_displacement_inputs(
 
 
 def _require_coordinates(name: str, a: NDArrayFloat, mask: NDArrayBool | None) -> None:
-    """`require_finite(name, a, mask, limit=MAX_ABS_COORD_M)`, with a fast path for the
-    usual clean array: `|a| <= limit` is one pass and False for NaN and infinities."""
-    with np.errstate(invalid="ignore"):
-        ok = np.abs(a) <= MAX_ABS_COORD_M
-    if mask is not None:
-        ok |= ~mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim))
-    if not ok.all():
-        require_finite(name, a, mask, limit=MAX_ABS_COORD_M)  # raises, naming the first bad index
+    """Coordinates must be finite and within `MAX_ABS_COORD_M` where `mask` is True."""
+    require_finite(name, a, mask, limit=MAX_ABS_COORD_M)
 
 
 def _mode_errors(pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None) -> ModeErrors:

@@ -67,16 +67,35 @@ def check_coordinates(
     raise NonFiniteError(f"{what}, row {where}: {col} = {describe_value(float(row[j]))}{more}", dataset=dataset, path=path)
 
 
+def _bad_mask(values: NDArrayAny, limit: float | None, mask: NDArrayBool | None) -> tuple[NDArrayAny, NDArrayBool]:
+    """(values as float64, where they are NaN, infinite or beyond `limit`, restricted to
+    `mask` broadcast over the leading axes). One vectorised pass: `|v| <= limit` is False
+    for NaN and infinities."""
+    a = np.asarray(values, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(a) if limit is None else ~(np.abs(a) <= limit)
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool)
+        bad &= m.reshape(m.shape + (1,) * (a.ndim - m.ndim))
+    return a, bad
+
+
+def first_bad_index(values: NDArrayAny, *, limit: float | None = None,
+                    mask: NDArrayBool | None = None) -> tuple[int, ...] | None:
+    """The index of the first NaN, infinity or (with `limit`) magnitude beyond `limit` in
+    `values`, looking only where `mask` (broadcast over the leading axes) is True; None when
+    there is none."""
+    a, bad = _bad_mask(values, limit, mask)
+    if not bad.any():
+        return None
+    return tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), a.shape))
+
+
 def require_finite(name: str, array: NDArrayAny, mask: NDArrayBool | None = None, *,
                    limit: float | None = None) -> None:
     """Raise `NonFiniteError` when `array` (where `mask`, broadcast to its leading axes, is
     True) holds a NaN or an infinity, or a magnitude beyond `limit`; names the first index."""
-    a = np.asarray(array, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(a) if limit is None else ~np.isfinite(a) | (np.abs(a) > limit)
-    if mask is not None:
-        m = np.asarray(mask, dtype=bool)
-        bad &= m.reshape(m.shape + (1,) * (a.ndim - m.ndim))
+    a, bad = _bad_mask(array, limit, mask)
     if not bad.any():
         return
     index = tuple(int(v) for v in np.unravel_index(int(np.argmax(bad)), a.shape))
