@@ -66,6 +66,7 @@ from bench.trajsets import (
 from bench.typing import NDArrayAny
 from bench.validate import dumps_strict
 from methods.data import CachedFeatures, make_loader
+from methods.head import decode_top_modes
 from methods.losses import offroad_bce
 from methods.trunk import (
     Trunk,
@@ -79,7 +80,6 @@ from methods.trunk import (
 )
 
 CHECKPOINT_FORMAT: Final = 1
-TOP_MODES: Final = 10  # metrics and DAC only look at the 10 most likely modes
 KILL_ENV: Final = "TRAJSET_BENCH_KILL_AT"  # "epoch:batch", tests only: SIGKILL the run there
 
 
@@ -562,14 +562,10 @@ def predict_cache(head: Any, trunk: Trunk, cache_dir: Path, indices: NDArrayAny,
     data = CachedFeatures(cache_dir, indices)
     out: dict[str, list[NDArrayAny]] = {}
     for batch in DataLoader(data, batch_size=batch_size, shuffle=False):
-        outputs = trunk(batch["image"], batch["state"])
-        traj, probs = head.decode(outputs)
-        k = min(TOP_MODES, probs.shape[1])
-        top = torch.argsort(-probs, dim=1, stable=True)[:, :k]
-        rows = torch.arange(probs.shape[0])[:, None]
-        parts = {"trajectories": traj[rows, top].double().numpy(), "probabilities": probs[rows, top].double().numpy(),
+        traj, probs, diagnostics = decode_top_modes(head, trunk(batch["image"], batch["state"]))
+        parts = {"trajectories": traj.double().numpy(), "probabilities": probs.double().numpy(),
                  "index": batch["index"].numpy()}
-        parts.update({k2: v.double().numpy() for k2, v in head.diagnostics(outputs).items()})
+        parts.update({k2: v.double().numpy() for k2, v in diagnostics.items()})
         for key, value in parts.items():
             out.setdefault(key, []).append(value)
     return {k: np.concatenate(v) for k, v in out.items()}

@@ -4,7 +4,7 @@ outputs become ranked trajectories. The training harness and `eval --run` use on
 from __future__ import annotations
 
 import abc
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Final
 
 import torch
 
@@ -47,3 +47,17 @@ class Head(abc.ABC):
     def diagnostics(self, outputs: torch.Tensor) -> dict[str, Any]:
         """Per-batch extras for evaluation (MultiPath: residual norms)."""
         return {}
+
+
+TOP_MODES: Final = 10  # metrics and DAC only look at the 10 most likely modes
+
+
+def decode_top_modes(head: Head, outputs: torch.Tensor,
+                     k: int = TOP_MODES) -> tuple[torch.Tensor, torch.Tensor, dict[str, Any]]:
+    """The `k` most likely modes of `head.decode(outputs)`, most likely first (a stable
+    sort): ((B, k, T, 2) agent-frame trajectories, (B, k) their probabilities, the head's
+    diagnostics). Training's evaluation and a run used as a method both decode this way."""
+    traj, probs = head.decode(outputs)
+    top = torch.argsort(-probs, dim=1, stable=True)[:, : min(k, probs.shape[1])]
+    rows = torch.arange(probs.shape[0])[:, None]
+    return traj[rows, top], probs[rows, top], head.diagnostics(outputs)

@@ -23,8 +23,7 @@ from bench.protocols import Protocol
 from bench.raster import Rasterizer, get_raster_config
 from bench.schema import MapGeometry, MapRef, Sample
 from methods.data import image_tensor
-
-TOP_MODES = 10  # as bench.training.evaluate_run: metrics and DAC look at the 10 most likely modes
+from methods.head import decode_top_modes
 
 
 class TrainedMethod(Method):
@@ -59,14 +58,10 @@ class TrainedMethod(Method):
         summing to 1), most likely first."""
         images = torch.stack([image_tensor(self.rasterizer.render(s)) for s in samples])
         states = torch.tensor([[s.speed_mps, s.accel_mps2, s.yaw_rate_radps] for s in samples], dtype=torch.float32)
-        outputs = self.trunk(images, states)
-        traj, probs = self.head.decode(outputs)
-        k = min(TOP_MODES, probs.shape[1])
-        top = torch.argsort(-probs, dim=1, stable=True)[:, :k]
-        rows = torch.arange(probs.shape[0])[:, None]
-        agent = traj[rows, top].double().numpy()
+        traj, probs, diagnostics = decode_top_modes(self.head, self.trunk(images, states))
+        agent = traj.double().numpy()
         world = np.stack([s.to_global(agent[b]) for b, s in enumerate(samples)])
-        self.last_diagnostics = {key: v.double().numpy() for key, v in self.head.diagnostics(outputs).items()}
-        kept = probs[rows, top].double().numpy()
+        self.last_diagnostics = {key: v.double().numpy() for key, v in diagnostics.items()}
+        kept = probs.double().numpy()
         # the kept modes' probabilities, renormalised to sum to 1 (ranks, hence metrics, unchanged)
         return PredictionBatch(world, kept / kept.sum(1, keepdims=True))
