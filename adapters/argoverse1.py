@@ -13,11 +13,11 @@ imputed as 4.5 m x 2.0 m.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 import pandas as pd
@@ -30,7 +30,7 @@ from bench.core.kinematics import finite_difference_state, headings_from_positio
 from bench.core.protocols import ARGOVERSE1, Protocol
 from bench.core.schema import MapGeometry, MapRef, Sample
 from bench.core.typing import NDArrayBool, NDArrayFloat, NDArrayInt
-from bench.core.validate import bad_coordinate_rows, check_coordinates
+from bench.core.validate import MAX_ABS_COORD_M, bad_coordinate_rows, check_coordinates
 
 COLUMNS: Final = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
 IMPUTED_SIZE_M: Final = np.array([4.5, 2.0])
@@ -127,61 +127,123 @@ def _columns(
     city: str,
 ) -> SequenceColumns:
     """`SequenceColumns` from factorised string columns (codes into their distinct values)."""
-    order = sorted(range(len(track_values)), key=track_values.__getitem__)
-    rank = np.empty(len(order), dtype=np.int64)
-    rank[order] = np.arange(len(order))
-    track = rank[track_codes]
-    rows_by_track = np.argsort(track, kind="stable")
-    first = rows_by_track[np.searchsorted(track[rows_by_track], np.arange(len(order)))]
+    n_tracks = len(track_values)
+    order = sorted(range(n_tracks), key=track_values.__getitem__)
+    rank = np.empty(n_tracks, dtype=np.int64)
+    rank[order] = np.arange(n_tracks)
+    first = _first_rows(track_codes, n_tracks)
     agent_code = list(type_values).index("AGENT") if "AGENT" in type_values else -1
     return SequenceColumns(
         timestamp=timestamp,
-        track=track,
+        track=rank[track_codes],
         track_ids=tuple(track_values[i] for i in order),
-        track_types=tuple(type_values[c] for c in type_codes[first]),
+        track_types=tuple(type_values[c] for c in type_codes[first[order]].tolist()),
         is_agent=type_codes == agent_code,
         xy=xy,
         city=city,
     )
 
 
-def _read_with_pyarrow(path: Path) -> SequenceColumns | None:
-    """The fast path: pyarrow's CSV reader and vectorised columns (a file of a sequence is one
-    block, read on one core: its threaded reader is also the faster one for one block). It returns
-    None for any file that is not plainly well formed (a parse error, a missing column, an
-    empty or NA-like string, a non-finite TIMESTAMP, not exactly one AGENT track) so that
-    `read_sequence_csv` reads it again and says exactly what is wrong."""
+def _first_rows(codes: NDArrayInt, n_codes: int) -> NDArrayInt:
+    """(n_codes,) the first row of each code 0..n_codes-1, every code occurring in `codes`.
+
+    Codes numbered in order of first appearance (pyarrow's `dictionary_encode`, pandas'
+    `factorize`) first occur where the running maximum grows: one pass. Any other numbering
+    fails the check below and takes a stable sort instead.
+    """
+    grows = np.empty(codes.size, dtype=bool)
+    grows[:1] = True
+    np.greater(codes[1:], np.maximum.accumulate(codes)[:-1], out=grows[1:])
+    first = np.flatnonzero(grows)
+    if first.size == n_codes and np.array_equal(codes[first], np.arange(n_codes)):
+        return first
+    return np.asarray(np.unique(codes, return_index=True)[1], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class _ArrowCsv:
+    """pyarrow's CSV module and the options every sequence CSV is read with, built once per
+    process (a forked worker inherits them).
+
+    Attributes:
+        pa: the `pyarrow` module.
+        csv: the `pyarrow.csv` module.
+        read_options: one thread per file (the streaming reader over the file's bytes, which
+            is faster on a sequence-sized file than the threaded one and leaves the other cores
+            to `--workers`).
+        convert_options: the `COLUMNS` in that order, TIMESTAMP, X, Y as float64, the others
+            dictionary-encoded as they are parsed (codes in order of first appearance); a cell that pandas reads as missing (its parser's `STR_NA_VALUES`: empty,
+            `NA`, `nan`, `None`, ...) is null, so a float reads as NaN as in pandas and a null
+            string sends the file to the diagnosing reader.
+    """
+
+    pa: Any
+    csv: Any
+    read_options: Any
+    convert_options: Any
+
+
+@functools.cache
+def _arrow_csv() -> _ArrowCsv:
+    """The `_ArrowCsv` of this process."""
     import pyarrow as pa
     from pandas._libs.parsers import STR_NA_VALUES  # type: ignore[import-not-found]  # the set pandas reads as missing
     from pyarrow import csv as pacsv
 
     types = {"TIMESTAMP": pa.float64(), "X": pa.float64(), "Y": pa.float64()}
-    types.update(dict.fromkeys(("TRACK_ID", "OBJECT_TYPE", "CITY_NAME"), pa.string()))
+    types.update(dict.fromkeys(("TRACK_ID", "OBJECT_TYPE", "CITY_NAME"), pa.dictionary(pa.int32(), pa.string())))
+    return _ArrowCsv(
+        pa=pa,
+        csv=pacsv,
+        read_options=pacsv.ReadOptions(use_threads=False),
+        convert_options=pacsv.ConvertOptions(
+            column_types=types,
+            include_columns=list(COLUMNS),
+            null_values=sorted(STR_NA_VALUES),
+            strings_can_be_null=True,
+        ),
+    )
+
+
+def _read_with_pyarrow(path: Path) -> SequenceColumns | None:
+    """The fast path: pyarrow's CSV reader and vectorised columns, no pandas. It returns None for
+    any file that is not plainly well formed (a parse error, a missing column, an empty or NA-like
+    string, a non-finite TIMESTAMP, not exactly one AGENT track) so that `read_sequence_csv` reads
+    it again and says exactly what is wrong."""
+    arrow = _arrow_csv()
     try:
-        table = pacsv.read_csv(
-            path,
-            convert_options=pacsv.ConvertOptions(
-                column_types=types, include_columns=list(COLUMNS), strings_can_be_null=False
-            ),
-        ).combine_chunks()
-    except (pa.ArrowException, OSError, KeyError, ValueError):
+        data = arrow.pa.BufferReader(path.read_bytes())
+        table = arrow.csv.open_csv(
+            data, read_options=arrow.read_options, convert_options=arrow.convert_options
+        ).read_all()
+    except (arrow.pa.ArrowException, OSError, KeyError, ValueError):
         return None
-    if table.num_rows == 0:
+    rows = table.num_rows
+    if rows == 0:
         return None
-    encoded = {}
-    for name in ("TRACK_ID", "OBJECT_TYPE", "CITY_NAME"):
-        column = table.column(name).chunk(0).dictionary_encode()
-        values = column.dictionary.to_pylist()
-        if any(v in STR_NA_VALUES for v in values):  # pandas reads these as missing: let it say so
-            return None
-        encoded[name] = (column.indices.to_numpy(zero_copy_only=False).astype(np.int64), values)
-    timestamp = table.column("TIMESTAMP").chunk(0).to_numpy(zero_copy_only=False).astype(np.float64)
+    if table.column(0).num_chunks != 1:  # a file beyond one block (1 MB): one dictionary per column
+        table = table.unify_dictionaries().combine_chunks()
+    ts_col, track_col, type_col, x_col, y_col, city_col = (c.chunk(0) for c in table.columns)
+    if ts_col.null_count or track_col.null_count or type_col.null_count or city_col.null_count:
+        return None  # a missing TIMESTAMP, or a string pandas reads as missing: let it say so
+    timestamp = ts_col.to_numpy()
     if not np.isfinite(timestamp).all():
         return None
-    xy = np.stack([table.column(c).chunk(0).to_numpy(zero_copy_only=False) for c in ("X", "Y")], axis=1)
-    codes, cities = encoded["CITY_NAME"]
-    out = _columns(timestamp, *encoded["TRACK_ID"], *encoded["OBJECT_TYPE"], xy.astype(np.float64), cities[codes[0]])
-    if np.unique(out.track[out.is_agent]).size != 1:
+    track_values, type_values = track_col.dictionary.to_pylist(), type_col.dictionary.to_pylist()
+    xy = np.empty((rows, 2), dtype=np.float64)
+    xy[:, 0] = x_col.to_numpy(zero_copy_only=False)
+    xy[:, 1] = y_col.to_numpy(zero_copy_only=False)
+    out = _columns(
+        timestamp,
+        track_col.indices.to_numpy().astype(np.int64),
+        track_values,
+        type_col.indices.to_numpy().astype(np.int64),
+        type_values,
+        xy,
+        city_col[0].as_py(),
+    )
+    agent_tracks = out.track[out.is_agent]
+    if agent_tracks.size == 0 or (agent_tracks != agent_tracks[0]).any():
         return None
     return out
 
@@ -237,6 +299,11 @@ class Argoverse1Adapter(DatasetAdapter):
     def _data_dir(self) -> Path:
         return self.dataroot / "data" if self.split == "sample" else self.dataroot / self.split / "data"
 
+    @functools.cached_property
+    def _folder(self) -> Path:
+        """`_data_dir()`, built once (path arithmetic costs more than a small file's parsing step)."""
+        return self._data_dir()
+
     def split_folder(self) -> Path:
         """The folder of the split's sequence CSVs: `<root>/<split>/data`, or `<root>/data` for `sample`."""
         return self._data_dir()
@@ -254,7 +321,7 @@ class Argoverse1Adapter(DatasetAdapter):
         stems = [p.stem for p in self._data_dir().glob("*.csv")]
         return sorted(stems, key=lambda s: (0, int(s), s) if s.isdigit() else (1, 0, s))
 
-    @cached_property
+    @functools.cached_property
     def map_dir(self) -> Path | None:
         """`<root>/map_files` (or `<root>/../map_files`) when present."""
         for candidate in (self.dataroot / "map_files", self.dataroot.parent / "map_files"):
@@ -265,7 +332,7 @@ class Argoverse1Adapter(DatasetAdapter):
     def iter_scene(self, scene_id: str) -> Iterator[Sample]:
         """The one sample of `<scene_id>.csv`: the AGENT track in city-frame metres, present at the last observed
         frame, headings from 0.5 s displacements, boxes imputed as 4.5 m x 2.0 m."""
-        path = self._data_dir() / f"{scene_id}.csv"
+        path = self._folder / f"{scene_id}.csv"
         seq = read_sequence(path)
         p = self.protocol
         times = np.unique(seq.timestamp)
@@ -276,7 +343,6 @@ class Argoverse1Adapter(DatasetAdapter):
                 dataset=self.name,
                 path=path,
             )
-        frame = np.searchsorted(times, seq.timestamp)
         city = seq.city
         if self.map_dir is not None and city not in CITIES:
             raise DataFormatError(
@@ -284,41 +350,55 @@ class Argoverse1Adapter(DatasetAdapter):
             )
         map_ref = MapRef("argoverse1", str(self.map_dir), city) if self.map_dir is not None else None
         h = p.history_steps
+        frame = np.searchsorted(times, seq.timestamp)
+        grid = np.full((len(seq.track_ids), times.size, 2), np.nan)
         # The AGENT track is predicted: a bad X / Y on one of its frames is an error naming the
         # row. In any other track the row is dropped (that frame reads as missing) and counted.
-        bad = bad_coordinate_rows(seq.xy)
-        used = seq.is_agent & (frame < needed)
-        if bad[used].any():
-            agent_rows = np.flatnonzero(seq.is_agent)
-            check_coordinates(
-                seq.xy[used],
-                what=f"AGENT track {seq.track_ids[seq.track[agent_rows[0]]]}",
-                rows=[f"{i + 1} (frame {f})" for i, f in zip(np.flatnonzero(used), frame[used], strict=True)],
-                columns=("X", "Y"),
-                dataset=self.name,
-                path=path,
-            )
-        self.note_bad_neighbour_frames(scene_id, int((bad & ~seq.is_agent).sum()))
-        grid = np.full((len(seq.track_ids), times.size, 2), np.nan)
-        good = ~bad
-        grid[seq.track[good], frame[good]] = seq.xy[good]
+        # (The max of |X|, |Y| is NaN where any is NaN: the test is False for every bad file.)
+        if np.abs(seq.xy).max() <= MAX_ABS_COORD_M:
+            grid[seq.track, frame] = seq.xy
+            bad_neighbour_frames = 0
+        else:
+            bad = bad_coordinate_rows(seq.xy)
+            used = seq.is_agent & (frame < needed)
+            if bad[used].any():
+                agent_rows = np.flatnonzero(seq.is_agent)
+                check_coordinates(
+                    seq.xy[used],
+                    what=f"AGENT track {seq.track_ids[seq.track[agent_rows[0]]]}",
+                    rows=[f"{i + 1} (frame {f})" for i, f in zip(np.flatnonzero(used), frame[used], strict=True)],
+                    columns=("X", "Y"),
+                    dataset=self.name,
+                    path=path,
+                )
+            good = ~bad
+            grid[seq.track[good], frame[good]] = seq.xy[good]
+            bad_neighbour_frames = int((bad & ~seq.is_agent).sum())
+        self.note_bad_neighbour_frames(scene_id, bad_neighbour_frames)
         valid = ~np.isnan(grid[..., 0])
         if "AGENT" not in seq.track_types:
             raise DataFormatError("the AGENT track's first row has another OBJECT_TYPE", dataset=self.name, path=path)
         agent = seq.track_types.index("AGENT")
         agent_id = seq.track_ids[agent]
-        axy, avalid = grid[agent], valid[agent]
+        avalid = valid[agent]
         if not avalid[: h + p.future_steps].all():
             raise DataFormatError("the AGENT track has missing frames", dataset=self.name, path=path)
-        hist_xy = axy[:h]
-        heading = headings_from_positions_batch(hist_xy[None], avalid[None, :h], p.stride_steps)[0]
+        # the agent (row 0) and every neighbour seen in the history, missing frames at 0, with
+        # their headings in one batched pass (each track's are its own: the same floats alone)
+        valid_h = valid[:, :h]
+        seen = valid_h.any(axis=1)
+        seen[agent] = False
+        others = np.flatnonzero(seen)
+        tracks = np.concatenate(([agent], others))
+        track_valid = valid_h[tracks]
+        track_xy = np.where(track_valid[..., None], grid[tracks, :h], 0.0)
+        headings = headings_from_positions_batch(track_xy, track_valid, p.stride_steps)
+        hist_xy, heading = track_xy[0], headings[0]
         state = finite_difference_state(hist_xy, heading, avalid[:h], p.hz, p.stride_steps)
         vel = np.zeros_like(hist_xy)
-        vel[1:] = np.diff(hist_xy, axis=0) * p.hz
-        others = np.flatnonzero(valid[:, :h].any(axis=1) & (np.arange(len(seq.track_ids)) != agent))
-        n_xy = np.nan_to_num(grid[others, :h])
-        n_valid = valid[others, :h]
-        n_heading = headings_from_positions_batch(n_xy, n_valid, p.stride_steps)
+        vel[1:] = (hist_xy[1:] - hist_xy[:-1]) * p.hz
+        n_xy, n_valid, n_heading = track_xy[1:], track_valid[1:], headings[1:]
+        other_ids = others.tolist()
         yield Sample(
             dataset=self.name,
             split=self.split,
@@ -334,17 +414,17 @@ class Argoverse1Adapter(DatasetAdapter):
             history_heading=heading,
             history_velocity=vel,
             history_valid=avalid[:h],
-            future_xy=axy[h : h + p.future_steps],
+            future_xy=grid[agent, h : h + p.future_steps],
             future_valid=avalid[h : h + p.future_steps],
             speed_mps=state.speed_mps,
             accel_mps2=state.accel_mps2,
             yaw_rate_radps=state.yaw_rate_radps,
-            neighbour_ids=tuple(seq.track_ids[i] for i in others),
-            neighbour_categories=tuple(seq.track_types[i] for i in others),
+            neighbour_ids=tuple(map(seq.track_ids.__getitem__, other_ids)),
+            neighbour_categories=tuple(map(seq.track_types.__getitem__, other_ids)),
             neighbour_xy=n_xy,
             neighbour_heading=n_heading,
             neighbour_valid=n_valid,
-            neighbour_size_m=np.tile(IMPUTED_SIZE_M, (len(others), 1)),
+            neighbour_size_m=np.broadcast_to(IMPUTED_SIZE_M, (others.size, 2)),
             map_ref=map_ref,
         )
 

@@ -6,12 +6,13 @@ difference over s / hz seconds (0.5 s: frames 19 / 14 / 9 on Argoverse 1.1).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from bench.core.geometry import wrap_angle
-from bench.core.typing import NDArrayBool, NDArrayFloat
+from bench.core.typing import NDArrayBool, NDArrayFloat, NDArrayInt
 
 MIN_HEADING_DISPLACEMENT_M = 0.5
 
@@ -52,11 +53,45 @@ def headings_from_positions(
     return out
 
 
+# Relative half-width of the band around min_displacement_m ** 2 in which `_reaches` computes
+# the hypot itself: far wider than the rounding error of dx * dx + dy * dy (2.3e-16 relative) or
+# of a computed hypot (1 ulp), so outside it the squares decide as the hypot would.
+_SQUARES_BAND = 1e-9
+
+
+def _reaches(dx: NDArrayFloat, dy: NDArrayFloat, min_displacement_m: float) -> NDArrayBool:
+    """`np.hypot(dx, dy) >= min_displacement_m`, elementwise and exactly that, from the squared
+    distance: a computed hypot costs ~16 ns an element, the squares ~1 ns. Only where
+    dx * dx + dy * dy lies within `_SQUARES_BAND` of the threshold's square, or is NaN, is the
+    hypot computed (overflow to inf decides correctly; a threshold whose square could underflow
+    or overflow takes the hypot everywhere)."""
+    m = float(min_displacement_m)
+    if not 1e-100 < m < 1e100:
+        return np.asarray(np.hypot(dx, dy) >= m)
+    d2 = dx * dx
+    d2 += dy * dy
+    ok = d2 >= m * m * (1.0 + _SQUARES_BAND)
+    unsure = ~(ok | (d2 < m * m * (1.0 - _SQUARES_BAND)))
+    if unsure.any():
+        ok[unsure] = np.hypot(dx[unsure], dy[unsure]) >= m
+    return ok
+
+
+@functools.lru_cache(maxsize=32)
+def _frame_pairs(n: int) -> tuple[NDArrayBool, NDArrayInt]:
+    """((n, n) [t, j] = j < t, (n,) 0..n-1), read-only, for `n` frames."""
+    earlier, frames = np.tri(n, n, -1, dtype=bool), np.arange(n)
+    earlier.setflags(write=False)
+    frames.setflags(write=False)
+    return earlier, frames
+
+
 def headings_from_positions_batch(
     xy: NDArrayFloat, valid: NDArrayBool, stride_steps: int, min_displacement_m: float = MIN_HEADING_DISPLACEMENT_M
 ) -> NDArrayFloat:
     """(N, H) headings of N tracks at once, each exactly as `headings_from_positions` gives
-    it (same rule, same floating-point operations), in one vectorised pass.
+    it (same rule, same floating-point operations), in one vectorised pass: every pair of
+    frames of every track, (N, H, H), then the rule's choice of pair per frame.
 
     Args:
         xy: (N, H, 2) positions, oldest first, metres.
@@ -67,29 +102,27 @@ def headings_from_positions_batch(
     n_tracks, n = valid.shape
     if n_tracks == 0 or n == 0:
         return np.zeros((n_tracks, n), dtype=np.float64)
-    t = np.arange(n)
-    preferred = np.clip(t - stride_steps, 0, None)
-    # the preferred stride first: (N, H) pairs, one per frame
-    step = xy - xy[:, preferred]  # [k, t] = p_t - p_{t-s}
-    use = (t - stride_steps >= 0) & (preferred < t) & valid & valid[:, preferred]
-    use &= np.hypot(step[..., 0], step[..., 1]) >= min_displacement_m
-    angle = np.zeros((n_tracks, n), dtype=np.float64)
-    angle[use] = np.arctan2(step[use][:, 1], step[use][:, 0])
-    has = use.copy()
-    # then, for the frames it does not define, every earlier frame: the longest stride that does
-    kf, tf = np.nonzero(~use)
-    if kf.size:
-        back = xy[kf, tf][:, None, :] - xy[kf]  # [f, j] = p_t - p_j
-        ok = valid[kf, tf][:, None] & valid[kf] & (t[None, :] < tf[:, None])
-        ok &= np.hypot(back[..., 0], back[..., 1]) >= min_displacement_m
-        found = ok.any(axis=1)
-        j = ok.argmax(axis=1)[found]
-        f = np.flatnonzero(found)
-        angle[kf[found], tf[found]] = np.arctan2(back[f, j, 1], back[f, j, 0])
-        has[kf[found], tf[found]] = True
+    earlier, frames = _frame_pairs(n)
+    x, y = xy[..., 0], xy[..., 1]
+    dx = x[:, :, None] - x[:, None, :]  # [k, t, j] = x_t - x_j
+    dy = y[:, :, None] - y[:, None, :]
+    ok = _reaches(dx, dy, min_displacement_m)
+    ok &= valid[:, :, None]
+    ok &= valid[:, None, :]
+    ok &= earlier
+    # the longest stride with enough displacement (the first j), or the preferred one where it has
+    j = ok.argmax(axis=2)
+    s = stride_steps
+    if 0 < s < n:
+        preferred = np.diagonal(ok, offset=-s, axis1=1, axis2=2)  # [k, i] = ok[k, i + s, i]
+        j[:, s:] = np.where(preferred, frames[: n - s], j[:, s:])
+    pair = j + np.arange(0, n_tracks * n * n, n).reshape(n_tracks, n)  # flat index of [k, t, j]
+    angle = np.arctan2(dy.reshape(-1)[pair], dx.reshape(-1)[pair])
     # where no stride defines a heading, the previous frame's (0 before the first defined one)
-    last = np.maximum.accumulate(np.where(has, t[None, :], -1), axis=1)
-    return np.where(last >= 0, np.take_along_axis(angle, np.clip(last, 0, None), axis=1), 0.0)
+    last = np.where(ok.any(axis=2), frames, -1)
+    np.maximum.accumulate(last, axis=1, out=last)
+    held = angle.reshape(-1)[np.maximum(last, 0) + np.arange(0, n_tracks * n, n)[:, None]]
+    return np.where(last >= 0, held, 0.0)
 
 
 @dataclass(frozen=True)
