@@ -14,7 +14,7 @@ imputed as 4.5 m x 2.0 m.
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -29,7 +29,7 @@ from bench.core.errors import DataFormatError, MissingDataError
 from bench.core.kinematics import finite_difference_state, headings_from_positions_batch
 from bench.core.protocols import ARGOVERSE1, Protocol
 from bench.core.schema import MapGeometry, MapRef, Sample
-from bench.core.typing import NDArrayBool, NDArrayFloat, NDArrayInt
+from bench.core.typing import NDArrayAny, NDArrayBool, NDArrayFloat, NDArrayInt
 from bench.core.validate import MAX_ABS_COORD_M, bad_coordinate_rows, check_coordinates
 
 COLUMNS: Final = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
@@ -120,42 +120,44 @@ class SequenceColumns:
 def _columns(
     timestamp: NDArrayFloat,
     track_codes: NDArrayInt,
-    track_values: Sequence[str],
+    track_values: NDArrayAny,
     type_codes: NDArrayInt,
-    type_values: Sequence[str],
+    type_values: NDArrayAny,
     xy: NDArrayFloat,
     city: str,
 ) -> SequenceColumns:
-    """`SequenceColumns` from factorised string columns (codes into their distinct values)."""
-    n_tracks = len(track_values)
-    order = sorted(range(n_tracks), key=track_values.__getitem__)
+    """`SequenceColumns` from factorised string columns: codes into their distinct values, given
+    as (n,) object arrays of `str`."""
+    n_tracks = track_values.size
+    order = track_values.argsort(kind="stable")  # str comparisons, as sorted() and pandas' groupby
     rank = np.empty(n_tracks, dtype=np.int64)
     rank[order] = np.arange(n_tracks)
     first = _first_rows(track_codes, n_tracks)
-    agent_code = list(type_values).index("AGENT") if "AGENT" in type_values else -1
+    kinds = type_values.tolist()
     return SequenceColumns(
         timestamp=timestamp,
         track=rank[track_codes],
-        track_ids=tuple(track_values[i] for i in order),
-        track_types=tuple(type_values[c] for c in type_codes[first[order]].tolist()),
-        is_agent=type_codes == agent_code,
+        track_ids=tuple(track_values[order].tolist()),
+        track_types=tuple(type_values[type_codes[first[order]]].tolist()),
+        is_agent=type_codes == (kinds.index("AGENT") if "AGENT" in kinds else -1),
         xy=xy,
         city=city,
     )
 
 
 def _first_rows(codes: NDArrayInt, n_codes: int) -> NDArrayInt:
-    """(n_codes,) the first row of each code 0..n_codes-1, every code occurring in `codes`.
+    """(n_codes,) the first row of each code 0..n_codes-1, for codes that all occur in `codes`.
 
-    Codes numbered in order of first appearance (pyarrow's `dictionary_encode`, pandas'
-    `factorize`) first occur where the running maximum grows: one pass. Any other numbering
-    fails the check below and takes a stable sort instead.
+    Codes numbered in order of first appearance (pyarrow's dictionary columns, pandas'
+    `factorize`) first occur where the running maximum grows: one pass. Those places hold
+    strictly increasing codes in [0, n_codes), so there are n_codes of them exactly when the
+    numbering is by first appearance; any other numbering takes a stable sort instead.
     """
     grows = np.empty(codes.size, dtype=bool)
     grows[:1] = True
     np.greater(codes[1:], np.maximum.accumulate(codes)[:-1], out=grows[1:])
-    first = np.flatnonzero(grows)
-    if first.size == n_codes and np.array_equal(codes[first], np.arange(n_codes)):
+    first = grows.nonzero()[0]
+    if first.size == n_codes:
         return first
     return np.asarray(np.unique(codes, return_index=True)[1], dtype=np.int64)
 
@@ -229,16 +231,15 @@ def _read_with_pyarrow(path: Path) -> SequenceColumns | None:
     timestamp = ts_col.to_numpy()
     if not np.isfinite(timestamp).all():
         return None
-    track_values, type_values = track_col.dictionary.to_pylist(), type_col.dictionary.to_pylist()
     xy = np.empty((rows, 2), dtype=np.float64)
     xy[:, 0] = x_col.to_numpy(zero_copy_only=False)
     xy[:, 1] = y_col.to_numpy(zero_copy_only=False)
     out = _columns(
         timestamp,
         track_col.indices.to_numpy().astype(np.int64),
-        track_values,
+        track_col.dictionary.to_numpy(zero_copy_only=False),
         type_col.indices.to_numpy().astype(np.int64),
-        type_values,
+        type_col.dictionary.to_numpy(zero_copy_only=False),
         xy,
         city_col[0].as_py(),
     )
@@ -260,9 +261,9 @@ def read_sequence(path: Path) -> SequenceColumns:
     return _columns(
         df["TIMESTAMP"].to_numpy(np.float64),
         track_codes.astype(np.int64),
-        [str(v) for v in track_values],
+        np.array([str(v) for v in track_values], dtype=object),
         type_codes.astype(np.int64),
-        [str(v) for v in type_values],
+        np.array([str(v) for v in type_values], dtype=object),
         df[["X", "Y"]].to_numpy(np.float64),
         str(df["CITY_NAME"].iloc[0]),
     )
@@ -395,7 +396,7 @@ class Argoverse1Adapter(DatasetAdapter):
         headings = headings_from_positions_batch(track_xy, track_valid, p.stride_steps)
         hist_xy, heading = track_xy[0], headings[0]
         state = finite_difference_state(hist_xy, heading, avalid[:h], p.hz, p.stride_steps)
-        vel = np.zeros_like(hist_xy)
+        vel = np.zeros((h, 2))
         vel[1:] = (hist_xy[1:] - hist_xy[:-1]) * p.hz
         n_xy, n_valid, n_heading = track_xy[1:], track_valid[1:], headings[1:]
         other_ids = others.tolist()
@@ -424,7 +425,7 @@ class Argoverse1Adapter(DatasetAdapter):
             neighbour_xy=n_xy,
             neighbour_heading=n_heading,
             neighbour_valid=n_valid,
-            neighbour_size_m=np.broadcast_to(IMPUTED_SIZE_M, (others.size, 2)),
+            neighbour_size_m=np.repeat(IMPUTED_SIZE_M[None], others.size, axis=0),
             map_ref=map_ref,
         )
 

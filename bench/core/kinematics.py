@@ -7,6 +7,7 @@ difference over s / hz seconds (0.5 s: frames 19 / 14 / 9 on Argoverse 1.1).
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,10 +69,11 @@ def _reaches(dx: NDArrayFloat, dy: NDArrayFloat, min_displacement_m: float) -> N
     m = float(min_displacement_m)
     if not 1e-100 < m < 1e100:
         return np.asarray(np.hypot(dx, dy) >= m)
-    d2 = dx * dx
-    d2 += dy * dy
-    ok = d2 >= m * m * (1.0 + _SQUARES_BAND)
-    unsure = ~(ok | (d2 < m * m * (1.0 - _SQUARES_BAND)))
+    with np.errstate(over="ignore", invalid="ignore"):  # inf and NaN decide as above
+        d2 = dx * dx
+        d2 += dy * dy
+        ok = d2 >= m * m * (1.0 + _SQUARES_BAND)
+        unsure = ~(ok | (d2 < m * m * (1.0 - _SQUARES_BAND)))
     if unsure.any():
         ok[unsure] = np.hypot(dx[unsure], dy[unsure]) >= m
     return ok
@@ -103,7 +105,7 @@ def headings_from_positions_batch(
     if n_tracks == 0 or n == 0:
         return np.zeros((n_tracks, n), dtype=np.float64)
     earlier, frames = _frame_pairs(n)
-    x, y = xy[..., 0], xy[..., 1]
+    x, y = np.ascontiguousarray(xy[..., 0]), np.ascontiguousarray(xy[..., 1])
     dx = x[:, :, None] - x[:, None, :]  # [k, t, j] = x_t - x_j
     dy = y[:, :, None] - y[:, None, :]
     ok = _reaches(dx, dy, min_displacement_m)
@@ -118,8 +120,9 @@ def headings_from_positions_batch(
         j[:, s:] = np.where(preferred, frames[: n - s], j[:, s:])
     pair = j + np.arange(0, n_tracks * n * n, n).reshape(n_tracks, n)  # flat index of [k, t, j]
     angle = np.arctan2(dy.reshape(-1)[pair], dx.reshape(-1)[pair])
-    # where no stride defines a heading, the previous frame's (0 before the first defined one)
-    last = np.where(ok.any(axis=2), frames, -1)
+    # where no stride defines a heading (ok is False at the argmax), the previous frame's (0
+    # before the first defined one)
+    last = np.where(ok.reshape(-1)[pair], frames, -1)
     np.maximum.accumulate(last, axis=1, out=last)
     held = angle.reshape(-1)[np.maximum(last, 0) + np.arange(0, n_tracks * n, n)[:, None]]
     return np.where(last >= 0, held, 0.0)
@@ -145,18 +148,19 @@ def finite_difference_state(
     """
     dt = stride_steps / hz
     t = xy.shape[0] - 1
+    pts, seen = xy.tolist(), valid.tolist()  # Python floats: the same doubles, cheaper to index
 
     def speed_at(i: int) -> float:
         j = i - stride_steps
-        if j < 0 or not (valid[i] and valid[j]):
-            return float("nan")
-        return float(np.hypot(*(xy[i] - xy[j]))) / dt
+        if j < 0 or not (seen[i] and seen[j]):
+            return math.nan
+        return float(np.hypot(pts[i][0] - pts[j][0], pts[i][1] - pts[j][1])) / dt
 
     v_now, v_prev = speed_at(t), speed_at(t - stride_steps)
     accel = (v_now - v_prev) / dt
     j = t - stride_steps
-    yaw_rate = float(wrap_angle(heading[t] - heading[j])) / dt if j >= 0 and valid[t] and valid[j] else float("nan")
-    return KinematicState(*(0.0 if np.isnan(v) else float(v) for v in (v_now, accel, yaw_rate)))
+    yaw_rate = float(wrap_angle(heading[t] - heading[j])) / dt if j >= 0 and seen[t] and seen[j] else math.nan
+    return KinematicState(*(0.0 if math.isnan(v) else float(v) for v in (v_now, accel, yaw_rate)))
 
 
 # An agent whose window (history + future) spans less than this is treated as stationary

@@ -1,18 +1,40 @@
-"""Argoverse 1.1 reading throughput: the reader (pyarrow + vectorised gridding) beside its
-pandas path, which is today's reader's way of reading a file, on the same files.
+"""Argoverse 1.1 reading throughput in one process (one core): the reader (pyarrow + vectorised
+gridding), its own pandas path (`read_sequence_csv`, what it falls back to for a malformed
+file), and the reader as it was when issue 11 was filed (`reference_argoverse1_reader`, all
+pandas, frozen), on the same files in the same run.
 
-Run with `pytest tests/perf --benchmark-enable`; group `argoverse1-reader` gives the ratio
-quoted in the README (sequences/s = files per round / mean round time). The files are the
-embedded Argoverse 1.1 train split (200 generated sequences) and, where present, the five
-real sequences of the official forecasting sample.
+Run with `pytest tests/perf/test_argoverse1_reader_perf.py --benchmark-enable`. Two groups:
+
+- `argoverse1-reader`: wall-clock rounds (pytest-benchmark's default timer);
+- `argoverse1-reader-cpu`: the same rounds timed by the process's CPU time
+  (`time.process_time`), so sequences per CPU-second: the per-core figure, and the one a
+  machine shared with other jobs disturbs least (a descheduled process uses no CPU time).
+
+sequences/s = files per round (`extra_info["sequences"]`) / round time. The files are the
+embedded Argoverse 1.1 train split (200 generated sequences) and, where present, the five real
+sequences of the official forecasting sample. Every reader here is single-threaded (ours reads
+with pyarrow's threads off). `test_reader_goal` checks issue 11's goal (at least 1,000
+sequences per CPU-second and 10x the issue-time reader) in CPU time over interleaved rounds.
+The slower readers take seconds a round and skip themselves when benchmarks are disabled.
 """
 
 from __future__ import annotations
+
+import time
 
 import pytest
 
 import adapters.argoverse1 as av1
 from tests.conftest import SHARED_DATA
+from tests.perf.helpers import benchmarks_disabled
+from tests.perf.reference_argoverse1_reader import IssueTimeArgoverse1Adapter
+
+CLOCKS = [
+    pytest.param("wall", marks=pytest.mark.benchmark(group="argoverse1-reader")),
+    pytest.param("cpu", marks=pytest.mark.benchmark(group="argoverse1-reader-cpu", timer=time.process_time)),
+]
+GOAL_SEQUENCES_PER_CPU_S = 1000.0
+GOAL_RATIO = 10.0
 
 
 def _read_all(adapter) -> int:
@@ -20,21 +42,60 @@ def _read_all(adapter) -> int:
 
 
 @pytest.fixture(scope="module", params=["embedded", "real"])
-def adapter(request, embedded_root):
+def root(request, embedded_root):
     if request.param == "embedded":
-        return av1.Argoverse1Adapter(embedded_root / "argoverse1", "train")
+        return embedded_root / "argoverse1", "train"
     root = SHARED_DATA / "argoverse1" / "forecasting_sample"
     if not root.is_dir():
         pytest.skip(f"real data not available at {root}")
-    return av1.Argoverse1Adapter(root)
+    return root, None
 
 
-@pytest.mark.benchmark(group="argoverse1-reader")
-def test_reader(benchmark, adapter):
-    assert benchmark(_read_all, adapter) == len(adapter.scene_ids())
+def _run(benchmark, adapter) -> None:
+    n = len(adapter.scene_ids())
+    benchmark.extra_info["sequences"] = n
+    assert benchmark(_read_all, adapter) == n
 
 
-@pytest.mark.benchmark(group="argoverse1-reader")
-def test_pandas_path_reference(benchmark, adapter, monkeypatch):
+@pytest.mark.parametrize("clock", CLOCKS)
+def test_reader(benchmark, root, clock):
+    _run(benchmark, av1.Argoverse1Adapter(*root))
+
+
+@pytest.mark.parametrize("clock", CLOCKS)
+def test_pandas_path_reference(benchmark, root, clock, monkeypatch, request):
+    if benchmarks_disabled(request.config):
+        pytest.skip("benchmarks disabled (seconds a round)")
     monkeypatch.setattr(av1, "_read_with_pyarrow", lambda path: None)
-    assert benchmark(_read_all, adapter) == len(adapter.scene_ids())
+    _run(benchmark, av1.Argoverse1Adapter(*root))
+
+
+@pytest.mark.parametrize("clock", CLOCKS)
+def test_issue_time_reader_reference(benchmark, root, clock, request):
+    if benchmarks_disabled(request.config):
+        pytest.skip("benchmarks disabled (seconds a round)")
+    _run(benchmark, IssueTimeArgoverse1Adapter(*root))
+
+
+def test_reader_goal(root, request):
+    """At least 1,000 sequences per CPU-second and 10x the issue-time reader, from the fastest of
+    interleaved rounds of both (CPU time, one process)."""
+    if benchmarks_disabled(request.config):
+        pytest.skip("benchmarks disabled (a goal check over timed rounds)")
+    ours, ref = av1.Argoverse1Adapter(*root), IssueTimeArgoverse1Adapter(*root)
+    n = len(ours.scene_ids())
+    reps = max(3, 1000 // n)  # ~1,000 sequences a round
+    best = {"ours": float("inf"), "reference": float("inf")}
+    _read_all(ours)
+    for _ in range(5):
+        for name, adapter, k in (("ours", ours, reps), ("reference", ref, max(1, reps // 10))):
+            start = time.process_time()
+            for _ in range(k):
+                _read_all(adapter)
+            best[name] = min(best[name], (time.process_time() - start) / (k * n))
+    rate, ratio = 1.0 / best["ours"], best["reference"] / best["ours"]
+    print(
+        f"\n{root[0]}: ours {rate:,.0f} sequences/CPU-s, issue-time reader {1.0 / best['reference']:,.0f}, {ratio:.1f}x"
+    )
+    assert rate >= GOAL_SEQUENCES_PER_CPU_S
+    assert ratio >= GOAL_RATIO
