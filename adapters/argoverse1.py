@@ -174,9 +174,10 @@ class _ArrowCsv:
             is faster on a sequence-sized file than the threaded one and leaves the other cores
             to `--workers`).
         convert_options: the `COLUMNS` in that order, TIMESTAMP, X, Y as float64, the others
-            dictionary-encoded as they are parsed (codes in order of first appearance); a cell that pandas reads as missing (its parser's `STR_NA_VALUES`: empty,
-            `NA`, `nan`, `None`, ...) is null, so a float reads as NaN as in pandas and a null
-            string sends the file to the diagnosing reader.
+            dictionary-encoded as they are parsed (codes in order of first appearance); a cell
+            that pandas reads as missing (its parser's `STR_NA_VALUES`: empty, `NA`, `nan`,
+            `None`, ...) is null, so a float reads as NaN as in pandas and a null string sends
+            the file to the diagnosing reader.
     """
 
     pa: Any
@@ -208,7 +209,7 @@ def _arrow_csv() -> _ArrowCsv:
 
 
 def _read_with_pyarrow(path: Path) -> SequenceColumns | None:
-    """The fast path: pyarrow's CSV reader and vectorised columns, no pandas. It returns None for
+    """The fast path: pyarrow's CSV reader and vectorised columns, no pandas call. It returns None for
     any file that is not plainly well formed (a parse error, a missing column, an empty or NA-like
     string, a non-finite TIMESTAMP, not exactly one AGENT track) so that `read_sequence_csv` reads
     it again and says exactly what is wrong."""
@@ -352,12 +353,15 @@ class Argoverse1Adapter(DatasetAdapter):
         map_ref = MapRef("argoverse1", str(self.map_dir), city) if self.map_dir is not None else None
         h = p.history_steps
         frame = np.searchsorted(times, seq.timestamp)
-        grid = np.full((len(seq.track_ids), times.size, 2), np.nan)
+        # (track, frame) positions, 0 where a track has no good row; `valid` says which are observed
+        grid = np.zeros((len(seq.track_ids), times.size, 2))
+        valid = np.zeros(grid.shape[:2], dtype=bool)
         # The AGENT track is predicted: a bad X / Y on one of its frames is an error naming the
         # row. In any other track the row is dropped (that frame reads as missing) and counted.
         # (The max of |X|, |Y| is NaN where any is NaN: the test is False for every bad file.)
         if np.abs(seq.xy).max() <= MAX_ABS_COORD_M:
             grid[seq.track, frame] = seq.xy
+            valid[seq.track, frame] = True
             bad_neighbour_frames = 0
         else:
             bad = bad_coordinate_rows(seq.xy)
@@ -374,9 +378,9 @@ class Argoverse1Adapter(DatasetAdapter):
                 )
             good = ~bad
             grid[seq.track[good], frame[good]] = seq.xy[good]
+            valid[seq.track[good], frame[good]] = True
             bad_neighbour_frames = int((bad & ~seq.is_agent).sum())
         self.note_bad_neighbour_frames(scene_id, bad_neighbour_frames)
-        valid = ~np.isnan(grid[..., 0])
         if "AGENT" not in seq.track_types:
             raise DataFormatError("the AGENT track's first row has another OBJECT_TYPE", dataset=self.name, path=path)
         agent = seq.track_types.index("AGENT")
@@ -384,15 +388,15 @@ class Argoverse1Adapter(DatasetAdapter):
         avalid = valid[agent]
         if not avalid[: h + p.future_steps].all():
             raise DataFormatError("the AGENT track has missing frames", dataset=self.name, path=path)
-        # the agent (row 0) and every neighbour seen in the history, missing frames at 0, with
-        # their headings in one batched pass (each track's are its own: the same floats alone)
+        # the agent (row 0) and every neighbour seen in the history, with their headings in one
+        # batched pass (each track's are its own: the same floats as alone)
         valid_h = valid[:, :h]
         seen = valid_h.any(axis=1)
         seen[agent] = False
         others = np.flatnonzero(seen)
         tracks = np.concatenate(([agent], others))
         track_valid = valid_h[tracks]
-        track_xy = np.where(track_valid[..., None], grid[tracks, :h], 0.0)
+        track_xy = grid[tracks, :h]
         headings = headings_from_positions_batch(track_xy, track_valid, p.stride_steps)
         hist_xy, heading = track_xy[0], headings[0]
         state = finite_difference_state(hist_xy, heading, avalid[:h], p.hz, p.stride_steps)

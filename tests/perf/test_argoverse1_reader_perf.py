@@ -51,10 +51,14 @@ def root(request, embedded_root):
     return root, None
 
 
-def _run(benchmark, adapter) -> None:
+def _run(benchmark, adapter, *, slow: bool = False) -> None:
+    """One round reads every file once; a slow reader gets 3 rounds (seconds each), not 5+."""
     n = len(adapter.scene_ids())
     benchmark.extra_info["sequences"] = n
-    assert benchmark(_read_all, adapter) == n
+    if slow:
+        assert benchmark.pedantic(_read_all, args=(adapter,), rounds=3, warmup_rounds=0) == n
+    else:
+        assert benchmark(_read_all, adapter) == n
 
 
 @pytest.mark.parametrize("clock", CLOCKS)
@@ -67,14 +71,14 @@ def test_pandas_path_reference(benchmark, root, clock, monkeypatch, request):
     if benchmarks_disabled(request.config):
         pytest.skip("benchmarks disabled (seconds a round)")
     monkeypatch.setattr(av1, "_read_with_pyarrow", lambda path: None)
-    _run(benchmark, av1.Argoverse1Adapter(*root))
+    _run(benchmark, av1.Argoverse1Adapter(*root), slow=True)
 
 
 @pytest.mark.parametrize("clock", CLOCKS)
 def test_issue_time_reader_reference(benchmark, root, clock, request):
     if benchmarks_disabled(request.config):
         pytest.skip("benchmarks disabled (seconds a round)")
-    _run(benchmark, IssueTimeArgoverse1Adapter(*root))
+    _run(benchmark, IssueTimeArgoverse1Adapter(*root), slow=True)
 
 
 def test_reader_goal(root, request):
