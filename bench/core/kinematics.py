@@ -62,7 +62,7 @@ _SQUARES_BAND = 1e-9
 
 def _reaches(dx: NDArrayFloat, dy: NDArrayFloat, min_displacement_m: float) -> NDArrayBool:
     """`np.hypot(dx, dy) >= min_displacement_m`, elementwise and exactly that, from the squared
-    distance: a computed hypot costs ~16 ns an element, the squares ~1 ns. Only where
+    distance: a computed hypot costs ~10 ns an element, the squares ~1 ns. Only where
     dx * dx + dy * dy lies within `_SQUARES_BAND` of the threshold's square, or is NaN, is the
     hypot computed (overflow to inf decides correctly; a threshold whose square could underflow
     or overflow takes the hypot everywhere)."""
@@ -92,8 +92,9 @@ def headings_from_positions_batch(
     xy: NDArrayFloat, valid: NDArrayBool, stride_steps: int, min_displacement_m: float = MIN_HEADING_DISPLACEMENT_M
 ) -> NDArrayFloat:
     """(N, H) headings of N tracks at once, each exactly as `headings_from_positions` gives
-    it (same rule, same floating-point operations), in one vectorised pass: every pair of
-    frames of every track, (N, H, H), then the rule's choice of pair per frame.
+    it, in one vectorised pass: every pair of frames of every track, (N, H, H), then the
+    rule's choice of pair per frame. The floats are the rule's: the same differences and
+    arctan2, and its hypot test decided as it decides (`_reaches`).
 
     Args:
         xy: (N, H, 2) positions, oldest first, metres.
