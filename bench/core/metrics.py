@@ -189,22 +189,56 @@ def _require_coordinates(name: str, a: NDArrayFloat, mask: NDArrayBool | None) -
     require_finite(name, a, mask, limit=MAX_ABS_COORD_M)
 
 
+# Samples are processed in blocks whose working array, (2, T, n, K) float64, stays in the
+# core's cache: every pass of `_mode_errors` then reads and writes cache, not memory.
+_BLOCK_BYTES: Final = 1 << 19
+
+
+def _block_samples(n_modes: int, n_frames: int) -> int:
+    """Samples per block of `_mode_errors` (at least one)."""
+    return max(1, _BLOCK_BYTES // (16 * n_modes * n_frames))
+
+
 def _mode_errors(pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None) -> ModeErrors:
-    """`mode_errors` on checked inputs."""
-    diff = pred - gt[:, None]
-    dist = np.sqrt(diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1])  # (B, K, T)
-    # Frames first, (T, B, K): each reduction over frames is then T - 1 elementwise passes
-    # over contiguous (B, K) planes instead of B * K short strided rows, several times faster.
-    planes = np.ascontiguousarray(np.moveaxis(dist, -1, 0))
-    n_frames = planes.shape[0]
+    """`mode_errors` on checked inputs.
+
+    Block by block of samples, the differences are written frames first, (2, T, n, K): the
+    distance sqrt(dx * dx + dy * dy) is then three elementwise passes over contiguous
+    planes, and each reduction over frames T - 1 passes over contiguous (n, K) planes in
+    frame order, instead of B * K short strided rows. Frames a sample did not observe are set
+    to 0 before the reductions: the sum is then the sum over observed frames (adding +0.0
+    changes nothing), and so is the maximum (distances are >= 0, and every sample observes a
+    frame); padded modes and unobserved frames may hold anything, hence the `errstate`.
+    """
+    n_samples, n_modes, n_frames, _ = pred.shape
+    ade = np.empty((n_samples, n_modes))
+    fde = np.empty((n_samples, n_modes))
+    max_error = np.empty((n_samples, n_modes))
+    step = _block_samples(n_modes, n_frames)
+    work = np.empty((2, n_frames, min(step, n_samples), n_modes))
+    unobserved = None if valid is None else ~valid.T  # (T, B)
+    last = None if valid is None else n_frames - 1 - np.argmax(valid[:, ::-1], axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for start in range(0, n_samples, step):
+            stop = min(start + step, n_samples)
+            diff = work[:, :, : stop - start]
+            np.copyto(diff, pred[start:stop].transpose(3, 2, 0, 1))  # a copy, then in place: faster
+            np.subtract(diff, gt[start:stop].transpose(2, 1, 0)[..., None], out=diff)
+            np.multiply(diff, diff, out=diff)
+            dist = diff[0]  # (T, n, K)
+            np.add(dist, diff[1], out=dist)
+            np.sqrt(dist, out=dist)
+            if last is None or unobserved is None:
+                fde[start:stop] = dist[-1]
+            else:
+                fde[start:stop] = dist[last[start:stop], np.arange(stop - start)]
+                np.copyto(dist, 0.0, where=unobserved[:, start:stop, None])
+            np.sum(dist, axis=0, out=ade[start:stop])
+            np.max(dist, axis=0, out=max_error[start:stop])
     if valid is None:
-        return ModeErrors(planes.sum(0) / n_frames, planes[-1], planes.max(0))
-    observed = valid.T[:, :, None]  # (T, B, 1)
-    count = np.maximum(valid.sum(-1), 1)[:, None]
-    ade = np.where(observed, planes, 0.0).sum(0) / count
-    last = valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)
-    fde = planes[last, np.arange(valid.shape[0])]
-    max_error = np.where(observed, planes, -np.inf).max(0)
+        ade /= n_frames
+    else:
+        ade /= np.maximum(valid.sum(-1), 1)[:, None]
     return ModeErrors(ade, fde, max_error)
 
 
@@ -240,6 +274,18 @@ def _check_brier_probabilities(probs: NDArrayFloat, mode_valid: NDArrayBool | No
         )
 
 
+@dataclass(frozen=True)
+class _TopK:
+    """The running values over the modes of ranks 0..r, each (B,): the minimum FDE, the
+    minimum ADE (`min`) or the min-FDE mode's ADE (`of_min_fde`), that mode's probability
+    (brier) and whether every mode so far misses (max rules)."""
+
+    min_fde: NDArrayFloat
+    ade: NDArrayFloat
+    p_best: NDArrayFloat | None
+    all_miss: NDArrayBool | None
+
+
 def _metrics_at_ks(
     errors: ModeErrors,
     probs: NDArrayFloat,
@@ -248,49 +294,88 @@ def _metrics_at_ks(
     mode_valid: NDArrayBool | None,
 ) -> dict[int, dict[str, NDArrayFloat]]:
     """Per k of `ks`, `per_sample_metrics` on checked inputs (probabilities >= 0 where valid
-    for a flavour with brier-minFDE). The modes are put in rank order once; the top k are
-    then the first k columns, so the minima over the top k of every k are one running
-    minimum, and a miss under the max rules one running `and`."""
-    order = _order(probs, mode_valid)
+    for a flavour with brier-minFDE).
 
-    def ranked(a: NDArrayAny, fill: float) -> NDArrayAny:
-        out = np.take_along_axis(a, order, axis=1)
-        return out if valid_ranked is None else np.where(valid_ranked, out, fill)
-
-    valid_ranked = None if mode_valid is None else np.take_along_axis(mode_valid, order, axis=1)
-    fde = ranked(errors.fde, np.inf)
-    ade = ranked(errors.ade, np.inf)
-    running_fde = np.minimum.accumulate(fde, axis=1)
-    running_ade = np.minimum.accumulate(ade, axis=1) if flavour.ade_rule == "min" else None
-    d = flavour.miss_threshold_m
-    running_miss = None
-    if flavour.miss_rule != "fde_gt":
-        worst = ranked(errors.max_error, np.inf)
-        running_miss = np.logical_and.accumulate(worst >= d if flavour.miss_rule == "max_ge" else worst > d, axis=1)
-    p_ranked = ranked(probs, 0.0) if flavour.brier else None
-    rows = np.arange(fde.shape[0])
-    out: dict[int, dict[str, NDArrayFloat]] = {}
+    The modes are ranked once, and the per-mode values gathered ranks first, as (R, B)
+    planes for the R = min(max k, K) ranks any k looks at (a padded mode ranks last and
+    reads as FDE = ADE = max error = inf). The top k are then the first k planes, so the
+    values of every k come from one pass over the R planes: a running minimum (minFDE, and
+    minADE under `min`), the ADE and probability of the running min-FDE mode (`of_min_fde`:
+    a later rank takes over only at a strictly lower FDE, so among modes of equal FDE the
+    most probable wins, as Argoverse's evaluation takes the first minimum of the sorted
+    modes) and a running `and` of the misses (max rules). Minima, selections and `and` are
+    exact, so the values are those of a per-k minimum over the top k.
+    """
     for k in ks:
         _check_k(k)
-        last = min(k, fde.shape[1]) - 1
-        min_fde = running_fde[:, last]
-        per: dict[str, NDArrayFloat] = {"minFDE": min_fde}
-        if running_ade is not None:
-            per["minADE"] = running_ade[:, last]
-        else:
-            # The min-FDE mode; among modes of equal FDE the most probable (the first in rank
-            # order), as Argoverse's evaluation takes the first minimum of the sorted modes.
-            best = np.argmin(fde[:, : last + 1], axis=1)
-            per["minADE"] = ade[rows, best]
-            if p_ranked is not None:
-                total = p_ranked[:, : last + 1].sum(1)
-                if (total <= 0).any():
-                    b = int(np.argmax(total <= 0))
-                    raise DataFormatError(
-                        f"the top-{k} probabilities of sample {b} sum to {total[b]:g}; brier-minFDE needs a positive sum"
-                    )
-                per["brier-minFDE"] = min_fde + (1.0 - p_ranked[rows, best] / total) ** 2
-        miss = min_fde > d if running_miss is None else running_miss[:, last]
+    if not ks:
+        return {}
+    n_samples, n_modes = probs.shape
+    n_ranks = min(max(ks), n_modes)
+    order = _order(probs, mode_valid)[:, :n_ranks]
+    # (R, B) positions in the flattened (B, K) arrays: entry [r, b] is sample b's rank-r mode.
+    flat = np.ascontiguousarray((order + (np.arange(n_samples) * n_modes)[:, None]).T)
+    padded = None if mode_valid is None else ~mode_valid.ravel()[flat]
+
+    def by_rank(name: str, a: NDArrayAny, fill: float) -> NDArrayFloat:
+        values = np.ascontiguousarray(a, dtype=np.float64)
+        if values.shape != probs.shape:
+            raise ValueError(f"expected {name} {probs.shape} like the probabilities, got {values.shape}")
+        out: NDArrayFloat = values.ravel()[flat]
+        if padded is not None:
+            np.copyto(out, fill, where=padded)
+        return out
+
+    fde = by_rank("errors.fde", errors.fde, np.inf)
+    ade = by_rank("errors.ade", errors.ade, np.inf)
+    d = flavour.miss_threshold_m
+    misses = None
+    if flavour.miss_rule != "fde_gt":
+        worst = by_rank("errors.max_error", errors.max_error, np.inf)
+        misses = worst >= d if flavour.miss_rule == "max_ge" else worst > d
+    # brier-minFDE is the min-FDE mode's (`of_min_fde`); a `min` flavour has no such mode.
+    with_brier = flavour.brier and flavour.ade_rule == "of_min_fde"
+    p_ranked = by_rank("probabilities", probs, 0.0) if with_brier else None
+    wanted = {min(k, n_modes) - 1 for k in ks}
+    min_fde, min_ade = fde[0].copy(), ade[0].copy()
+    p_best = None if p_ranked is None else p_ranked[0].copy()
+    all_miss = None if misses is None else misses[0].copy()
+    at: dict[int, _TopK] = {}
+    for r in range(n_ranks):
+        if r:
+            if flavour.ade_rule == "min":
+                np.minimum(min_ade, ade[r], out=min_ade)
+            else:
+                better = fde[r] < min_fde
+                np.copyto(min_ade, ade[r], where=better)
+                if p_best is not None and p_ranked is not None:
+                    np.copyto(p_best, p_ranked[r], where=better)
+            np.minimum(min_fde, fde[r], out=min_fde)
+            if all_miss is not None and misses is not None:
+                np.logical_and(all_miss, misses[r], out=all_miss)
+        if r in wanted:
+            at[r] = _TopK(
+                min_fde.copy(),
+                min_ade.copy(),
+                None if p_best is None else p_best.copy(),
+                None if all_miss is None else all_miss.copy(),
+            )
+    # Probabilities sample by sample (B, R), summed over the top k along rows as before.
+    p_rows = None if p_ranked is None else np.ascontiguousarray(p_ranked.T)
+    out: dict[int, dict[str, NDArrayFloat]] = {}
+    for k in ks:
+        last = min(k, n_modes) - 1
+        top = at[last]
+        per: dict[str, NDArrayFloat] = {"minFDE": top.min_fde.copy(), "minADE": top.ade.copy()}
+        if p_rows is not None and top.p_best is not None:
+            total = p_rows[:, : last + 1].sum(1)
+            if (total <= 0).any():
+                b = int(np.argmax(total <= 0))
+                raise DataFormatError(
+                    f"the top-{k} probabilities of sample {b} sum to {total[b]:g}; brier-minFDE needs a positive sum"
+                )
+            per["brier-minFDE"] = top.min_fde + (1.0 - top.p_best / total) ** 2
+        miss = top.min_fde > d if top.all_miss is None else top.all_miss
         per["miss"] = miss.astype(np.float64)
         out[k] = per
     return out
