@@ -24,13 +24,14 @@ Named flavours (README, "Metric definitions"):
   the one of minimum FDE, for minADE and brier-minFDE alike; av2-api issue #154 confirms the
   lowest-FDE selection for the AV2 leaderboard ("similar to the single-agent challenge").
 
-Inputs are checked before anything is computed, so that no bad number ever becomes a score
+Inputs are checked before any score is returned, so that no bad number ever becomes a score
 (README, "Reliability"): predictions (where `mode_valid`, padded modes may hold anything),
 ground truth (where `gt_valid`, unobserved frames may hold anything) and probabilities must
 be finite, and coordinates within `MAX_ABS_COORD_M`; otherwise `NonFiniteError` (a
 `BenchError`, exit 2 in the CLI) names the input and the first bad index. Every sample
 needs at least one valid mode and one observed ground-truth frame, or it has no score.
-Each check is one vectorised pass over the array.
+Each check is a min and a max over the array (the trajectories', where every mode counts,
+block by block as the errors are computed), and a vectorised pass only when they fail.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ import numpy as np
 
 from bench.core.errors import DataFormatError, MissingDataError, UnknownNameError
 from bench.core.typing import NDArrayAny, NDArrayBool, NDArrayFloat, NDArrayInt
-from bench.core.validate import MAX_ABS_COORD_M, require_finite
+from bench.core.validate import MAX_ABS_COORD_M, all_finite, require_finite, within
 
 
 @dataclass(frozen=True)
@@ -152,9 +153,16 @@ def _check_displacement_inputs(
     ground_truth: NDArrayFloat,
     gt_valid: NDArrayBool | None,
     mode_valid: NDArrayBool | None,
-) -> tuple[NDArrayFloat, NDArrayFloat, NDArrayBool | None]:
-    """Float64 predictions and ground truth and the bool `gt_valid`, after the shape checks and
-    the finiteness checks of the module docstring (one `np.isfinite` pass over each array)."""
+) -> tuple[NDArrayFloat, NDArrayFloat, NDArrayBool | None, bool]:
+    """Float64 predictions and ground truth, the bool `gt_valid`, and whether the trajectories
+    are still to be checked, after the shape checks and the finiteness checks of the module
+    docstring.
+
+    Where every mode counts (no `mode_valid`, or all True), the trajectories' check is left
+    to `_mode_errors`, which makes it on each block of samples while the block is in cache,
+    instead of two more passes over the whole array in memory. The first bad value of
+    either array is still the one reported, and the trajectories' before the ground truth's.
+    """
     pred = np.asarray(trajectories, dtype=np.float64)
     gt = np.asarray(ground_truth, dtype=np.float64)
     if (
@@ -179,9 +187,13 @@ def _check_displacement_inputs(
         if valid.size and not valid.any(1).all():
             b = int(np.argmin(valid.any(1)))
             raise DataFormatError(f"ground truth of sample {b} has no observed frame, so it has no score")
-    _require_coordinates("trajectories", pred, mode_valid)
+    deferred = mode_valid is None or bool(np.all(mode_valid))
+    if not deferred:
+        _require_coordinates("trajectories", pred, mode_valid)
+    elif not all_finite(gt, valid, limit=MAX_ABS_COORD_M):
+        _require_coordinates("trajectories", pred, None)  # a bad trajectory is reported first
     _require_coordinates("ground_truth", gt, valid)
-    return pred, gt, valid
+    return pred, gt, valid, deferred
 
 
 def _require_coordinates(name: str, a: NDArrayFloat, mask: NDArrayBool | None) -> None:
@@ -199,8 +211,11 @@ def _block_samples(n_modes: int, n_frames: int) -> int:
     return max(1, _BLOCK_BYTES // (16 * n_modes * n_frames))
 
 
-def _mode_errors(pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None) -> ModeErrors:
-    """`mode_errors` on checked inputs.
+def _mode_errors(
+    pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None, check_trajectories: bool = False
+) -> ModeErrors:
+    """`mode_errors` on checked inputs; with `check_trajectories`, `pred` is checked here, each
+    block as it is copied (`NonFiniteError` naming the first bad value of the whole array).
 
     Block by block of samples, the differences are written frames first, (2, T, n, K): the
     distance sqrt(dx * dx + dy * dy) is then three elementwise passes over contiguous
@@ -223,6 +238,8 @@ def _mode_errors(pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None
             stop = min(start + step, n_samples)
             diff = work[:, :, : stop - start]
             np.copyto(diff, pred[start:stop].transpose(3, 2, 0, 1))  # a copy, then in place: faster
+            if check_trajectories and not within(diff, MAX_ABS_COORD_M):
+                _require_coordinates("trajectories", pred, None)
             np.subtract(diff, gt[start:stop].transpose(2, 1, 0)[..., None], out=diff)
             np.multiply(diff, diff, out=diff)
             dist = diff[0]  # (T, n, K)

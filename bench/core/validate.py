@@ -82,17 +82,28 @@ def _bad_mask(values: NDArrayAny, limit: float | None, mask: NDArrayBool | None)
     return a, bad
 
 
-def _all_good(values: NDArrayAny, limit: float | None, mask: NDArrayBool | None) -> bool:
-    """The fast path of `require_finite`: two reductions (NaN propagates through min and max,
-    and fails every comparison) say that nothing needs looking at, where every entry counts."""
+def within(values: NDArrayAny, limit: float | None = None) -> bool:
+    """Whether every entry of `values` is finite (and, with `limit`, of magnitude <= `limit`),
+    in two reductions: NaN propagates through min and max, and fails every comparison."""
     a = np.asarray(values, dtype=np.float64)
     if a.size == 0:
         return True
-    if mask is not None and not np.all(mask):
-        return False  # padded entries may hold anything: look where the mask says
     lo, hi = float(a.min()), float(a.max())
     bound = math.inf if limit is None else limit
     return -bound <= lo and hi <= bound and math.isfinite(lo) and math.isfinite(hi)
+
+
+def _all_good(values: NDArrayAny, limit: float | None, mask: NDArrayBool | None) -> bool:
+    """The fast path of `require_finite`: `within`, where every entry counts."""
+    if mask is not None and not np.all(mask):
+        return False  # padded entries may hold anything: look where the mask says
+    return within(values, limit)
+
+
+def all_finite(values: NDArrayAny, mask: NDArrayBool | None = None, *, limit: float | None = None) -> bool:
+    """Whether `require_finite` would pass on `values` (where `mask`, broadcast to its leading
+    axes, is True): no NaN, no infinity and, with `limit`, no magnitude beyond it."""
+    return _all_good(values, limit, mask) or not _bad_mask(values, limit, mask)[1].any()
 
 
 def first_bad_index(
