@@ -1,6 +1,8 @@
 """The metric flavours, hand-computed and against nuscenes-devkit and av2 on the same inputs, and the
 mean distance between the top-k modes (the WCE table's "Mean dist. between modes"), hand-computed."""
 
+import math
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -302,3 +304,150 @@ def test_mean_distance_matches_a_loop_over_pairs():
         idx = [i for i in np.argsort(-probs[b], kind="stable") if valid[b, i]][:5]
         d = [np.linalg.norm(pred[b, i] - pred[b, j], axis=-1).mean() for n, i in enumerate(idx) for j in idx[n + 1 :]]
         assert_allclose(ours[b], np.mean(d) if d else 0.0, rtol=1e-12)
+
+
+# --- The vectorised path against the definitions, sample by sample -----------------------------
+def reference_metrics(pred, probs, gt, ks, flavour, gt_valid=None, mode_valid=None) -> dict[str, np.ndarray]:
+    """The metric definitions of `bench.core.metrics`, one sample and one mode at a time in
+    plain Python floats: a mode's distance at a frame is sqrt(dx * dx + dy * dy), its ADE
+    the sum over the observed frames in frame order over their count, its FDE the distance
+    at the last observed frame; modes are ranked by a stable sort on -p over the valid
+    modes, the top k are the first k, and the min-FDE mode is the first of minimum FDE."""
+    from bench.core.metrics import get_flavour
+
+    fl = get_flavour(flavour)
+    n_samples, n_modes, n_frames, _ = pred.shape
+    out: dict[str, list[float]] = {}
+    for b in range(n_samples):
+        frames = [t for t in range(n_frames) if gt_valid is None or gt_valid[b, t]]
+        modes = [m for m in range(n_modes) if mode_valid is None or mode_valid[b, m]]
+        order = sorted(modes, key=lambda m: -probs[b, m])
+        dist = {
+            m: [
+                math.sqrt(
+                    (pred[b, m, t, 0] - gt[b, t, 0]) * (pred[b, m, t, 0] - gt[b, t, 0])
+                    + (pred[b, m, t, 1] - gt[b, t, 1]) * (pred[b, m, t, 1] - gt[b, t, 1])
+                )
+                for t in frames
+            ]
+            for m in order
+        }
+        ade = {m: sum(d) / len(frames) for m, d in dist.items()}
+        fde = {m: d[-1] for m, d in dist.items()}
+        for k in ks:
+            top = order[:k]
+            best = min(top, key=lambda m: fde[m])
+            min_fde = fde[best]
+            min_ade = min(ade[m] for m in top) if fl.ade_rule == "min" else ade[best]
+            d = fl.miss_threshold_m
+            if fl.miss_rule == "max_gt":
+                miss = all(max(dist[m]) > d for m in top)
+            elif fl.miss_rule == "max_ge":
+                miss = all(max(dist[m]) >= d for m in top)
+            else:
+                miss = min_fde > d
+            values = {f"minADE_{k}": min_ade, f"minFDE_{k}": min_fde, f"MissRate_{k}_2": float(miss)}
+            if fl.brier:
+                values[f"brier-minFDE_{k}"] = min_fde + (1 - probs[b, best] / sum(probs[b, m] for m in top)) ** 2
+            for key, value in values.items():
+                out.setdefault(key, []).append(float(value))
+    return {key: np.array(values) for key, values in out.items()}
+
+
+def padded_case(seed: int, b: int = 23, k: int = 7, t: int = 5):
+    """`av2_case`-like inputs (endpoint ties, probability ties, unnormalised probabilities)
+    with unobserved ground-truth frames and padded modes that hold NaN, infinities and 1e300."""
+    pred, probs, gt = random_case(seed, b=b, k=k, t=t)
+    rng = np.random.default_rng(seed + 200)
+    i, j = rng.integers(0, k, size=(2, b))
+    tie = rng.random(b) < 0.4
+    pred[tie, i[tie], -1] = pred[tie, j[tie], -1]
+    coarse = rng.random(b) < 0.5
+    probs[coarse] = np.round(probs[coarse] * 3) / 3 + 0.05
+    gt_valid = rng.random((b, t)) < 0.7
+    gt_valid[np.arange(b), rng.integers(0, t, b)] = True
+    gt[~gt_valid] = rng.choice([np.nan, np.inf, -np.inf, 1e300], size=((~gt_valid).sum(), 1))
+    mode_valid = rng.random((b, k)) < 0.7
+    mode_valid[np.arange(b), rng.integers(0, k, b)] = True
+    pred[~mode_valid] = rng.choice([np.nan, np.inf, 1e300], size=((~mode_valid).sum(), 1, 1))
+    probs[~mode_valid] = rng.choice([np.nan, 5.0], size=(~mode_valid).sum())
+    return pred, probs * rng.uniform(0.2, 3.0, size=(b, 1)), gt, gt_valid, mode_valid
+
+
+@pytest.mark.parametrize("flavour", ["paper", "nuscenes_devkit", "argoverse1", "av2"])
+@pytest.mark.parametrize("masks", [False, True])
+@pytest.mark.parametrize("block_bytes", [None, 16 * 7 * 5 * 3])
+def test_flavours_equal_the_definitions_sample_by_sample(flavour, masks, block_bytes, monkeypatch):
+    """Bit for bit (brier, whose top-k sum numpy adds pairwise, to 1e-12), with the default
+    block of samples and with blocks of 3 samples (23 = 7 * 3 + 2: a short last block), with
+    and without unobserved frames and padded modes holding garbage, at k up to beyond K."""
+    import bench.core.metrics as metrics
+
+    if block_bytes is not None:
+        monkeypatch.setattr(metrics, "_BLOCK_BYTES", block_bytes)
+        assert metrics._block_samples(7, 5) == 3
+    ks = (1, 2, 5, 7, 20)
+    for seed in (0, 1):
+        pred, probs, gt, gt_valid, mode_valid = padded_case(seed)
+        if not masks:
+            pred, probs, gt = random_case(seed, b=23, k=7, t=5)
+            gt_valid = mode_valid = None
+        ours = per_sample_displacement(
+            pred, probs, gt, ks=ks, flavour=flavour, gt_valid=gt_valid, mode_valid=mode_valid
+        )
+        ref = reference_metrics(pred, probs, gt, ks, flavour, gt_valid, mode_valid)
+        assert set(ours) == set(ref)
+        for key, values in ref.items():
+            if key.startswith("brier"):
+                assert_allclose(ours[key], values, rtol=1e-12, atol=0)
+            else:
+                np.testing.assert_array_equal(ours[key], values, err_msg=key)
+
+
+def test_mode_errors_do_not_depend_on_the_block(monkeypatch):
+    import bench.core.metrics as metrics
+
+    pred, _, gt, gt_valid, _ = padded_case(5, b=50)
+    pred = random_case(5, b=50, k=7, t=5)[0]
+    whole = metrics.mode_errors(pred, gt, gt_valid)
+    for block_bytes in (1, 16 * 7 * 5 * 4, 16 * 7 * 5 * 49):
+        monkeypatch.setattr(metrics, "_BLOCK_BYTES", block_bytes)
+        blocked = metrics.mode_errors(pred, gt, gt_valid)
+        for name in ("ade", "fde", "max_error"):
+            np.testing.assert_array_equal(getattr(blocked, name), getattr(whole, name))
+
+
+def test_a_bad_trajectory_in_a_later_block_is_named_and_comes_first(monkeypatch):
+    """The trajectories are checked block by block; the error still names the first bad index
+    of the whole array, and a bad trajectory is reported before a bad ground truth."""
+    import bench.core.metrics as metrics
+
+    monkeypatch.setattr(metrics, "_BLOCK_BYTES", 16 * 7 * 5 * 3)
+    pred, probs, gt = random_case(0, b=23, k=7, t=5)
+    bad = pred.copy()
+    bad[22, 3, 1, 0] = np.nan  # the last (short) block
+    bad[21, 6, 4, 1] = 2e6  # beyond MAX_ABS_COORD_M, one block earlier
+    with pytest.raises(NonFiniteError, match=r"trajectories holds 2e\+06 \(beyond 1e\+06 m\) at index \[21, 6, 4, 1\]"):
+        per_sample_displacement(bad, probs, gt, ks=(1,))
+    bad_gt = gt.copy()
+    bad_gt[0, 0, 0] = np.inf
+    with pytest.raises(NonFiniteError, match=r"trajectories holds 2e\+06"):
+        per_sample_displacement(bad, probs, bad_gt, ks=(1,))
+    with pytest.raises(NonFiniteError, match=r"ground_truth holds inf at index \[0, 0, 0\]"):
+        per_sample_displacement(pred, probs, bad_gt, ks=(1,))
+    all_valid = np.ones(probs.shape, bool)  # every mode counts: the same block-by-block check
+    with pytest.raises(NonFiniteError, match=r"at index \[21, 6, 4, 1\]"):
+        per_sample_displacement(bad, probs, gt, ks=(1,), mode_valid=all_valid)
+
+
+def test_within_and_all_finite():
+    from bench.core.validate import all_finite, within
+
+    a = np.array([[1.0, -2.0], [3.0, 4.0]])
+    assert within(a) and within(a, 4.0) and not within(a, 3.5) and within(np.zeros((0, 2)), 1.0)
+    for v in (np.nan, np.inf, -np.inf):
+        b = a.copy()
+        b[1, 0] = v
+        assert not within(b) and not within(b, 1e6)
+        assert not all_finite(b) and all_finite(b, np.array([True, False]))  # row 1 masked out
+    assert all_finite(a, limit=4.0) and not all_finite(a, np.array([False, True]), limit=3.5)

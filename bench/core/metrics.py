@@ -190,9 +190,10 @@ def _check_displacement_inputs(
     deferred = mode_valid is None or bool(np.all(mode_valid))
     if not deferred:
         _require_coordinates("trajectories", pred, mode_valid)
-    elif not all_finite(gt, valid, limit=MAX_ABS_COORD_M):
-        _require_coordinates("trajectories", pred, None)  # a bad trajectory is reported first
-    _require_coordinates("ground_truth", gt, valid)
+    if not all_finite(gt, valid, limit=MAX_ABS_COORD_M):
+        if deferred:
+            _require_coordinates("trajectories", pred, None)  # a bad trajectory is reported first
+        _require_coordinates("ground_truth", gt, valid)
     return pred, gt, valid, deferred
 
 
