@@ -159,8 +159,9 @@ def _check_displacement_inputs(
     docstring.
 
     Where every mode counts (no `mode_valid`, or all True), the trajectories' check is left
-    to `_mode_errors`, which makes it on each block of samples while the block is in cache,
-    instead of two more passes over the whole array in memory. The first bad value of
+    to `_mode_errors`, which makes it on each block of samples as it reads the block, which
+    then stays in cache for the errors, instead of two more passes over the whole array in
+    memory. The first bad value of
     either array is still the one reported, and the trajectories' before the ground truth's.
     """
     pred = np.asarray(trajectories, dtype=np.float64)
@@ -202,8 +203,9 @@ def _require_coordinates(name: str, a: NDArrayFloat, mask: NDArrayBool | None) -
     require_finite(name, a, mask, limit=MAX_ABS_COORD_M)
 
 
-# Samples are processed in blocks whose working array, (2, T, n, K) float64, stays in the
-# core's cache: every pass of `_mode_errors` then reads and writes cache, not memory.
+# Samples are processed in blocks whose differences, (n, K, T, 2) float64, fill about half a
+# megabyte: the block's working arrays then stay in the core's cache, and every pass of
+# `_mode_errors` after the first read of the block reads and writes cache, not memory.
 _BLOCK_BYTES: Final = 1 << 19
 
 
@@ -216,36 +218,41 @@ def _mode_errors(
     pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None, check_trajectories: bool = False
 ) -> ModeErrors:
     """`mode_errors` on checked inputs; with `check_trajectories`, `pred` is checked here, each
-    block as it is copied (`NonFiniteError` naming the first bad value of the whole array).
+    block as it is first read (`NonFiniteError` naming the first bad value of the whole array).
 
-    Block by block of samples, the differences are written frames first, (2, T, n, K): the
-    distance sqrt(dx * dx + dy * dy) is then three elementwise passes over contiguous
-    planes, and each reduction over frames T - 1 passes over contiguous (n, K) planes in
-    frame order, instead of B * K short strided rows. Frames a sample did not observe are set
-    to 0 before the reductions: the sum is then the sum over observed frames (adding +0.0
-    changes nothing), and so is the maximum (distances are >= 0, and every sample observes a
-    frame); padded modes and unobserved frames may hold anything, hence the `errstate`.
+    Block by block of samples: the differences and their squares in the input's layout
+    (contiguous passes), dx^2 + dy^2 per (sample, mode, frame), and its square root written
+    frames first, (T, n, K), so that each reduction over frames is T - 1 elementwise passes
+    over contiguous (n, K) planes, in frame order, instead of B * K short strided rows.
+    Frames a sample did not observe are set to 0 before the reductions: the sum is then the
+    sum over observed frames (adding +0.0 changes nothing), and so is the maximum (distances
+    are >= 0, and every sample observes a frame). Padded modes and unobserved frames may hold
+    anything, hence the `errstate`.
     """
     n_samples, n_modes, n_frames, _ = pred.shape
     ade = np.empty((n_samples, n_modes))
     fde = np.empty((n_samples, n_modes))
     max_error = np.empty((n_samples, n_modes))
     step = _block_samples(n_modes, n_frames)
-    work = np.empty((2, n_frames, min(step, n_samples), n_modes))
+    width = min(step, n_samples)
+    diff = np.empty((width, n_modes, n_frames, 2))
+    squared = np.empty((width, n_modes, n_frames))
+    planes = np.empty((n_frames, width, n_modes))
     unobserved = None if valid is None else ~valid.T  # (T, B)
     last = None if valid is None else n_frames - 1 - np.argmax(valid[:, ::-1], axis=1)
     with np.errstate(invalid="ignore", over="ignore"):
         for start in range(0, n_samples, step):
             stop = min(start + step, n_samples)
-            diff = work[:, :, : stop - start]
-            np.copyto(diff, pred[start:stop].transpose(3, 2, 0, 1))  # a copy, then in place: faster
-            if check_trajectories and not within(diff, MAX_ABS_COORD_M):
+            block = pred[start:stop]
+            if check_trajectories and not within(block, MAX_ABS_COORD_M):
                 _require_coordinates("trajectories", pred, None)
-            np.subtract(diff, gt[start:stop].transpose(2, 1, 0)[..., None], out=diff)
-            np.multiply(diff, diff, out=diff)
-            dist = diff[0]  # (T, n, K)
-            np.add(dist, diff[1], out=dist)
-            np.sqrt(dist, out=dist)
+            d = diff[: stop - start]
+            np.subtract(block, gt[start:stop, None], out=d)
+            np.multiply(d, d, out=d)
+            sq = squared[: stop - start]
+            np.add(d[..., 0], d[..., 1], out=sq)
+            dist = planes[:, : stop - start]  # (T, n, K)
+            np.sqrt(sq.transpose(2, 0, 1), out=dist)
             if last is None or unobserved is None:
                 fde[start:stop] = dist[-1]
             else:
