@@ -435,9 +435,16 @@ def test_a_bad_trajectory_in_a_later_block_is_named_and_comes_first(monkeypatch)
         per_sample_displacement(bad, probs, bad_gt, ks=(1,))
     with pytest.raises(NonFiniteError, match=r"ground_truth holds inf at index \[0, 0, 0\]"):
         per_sample_displacement(pred, probs, bad_gt, ks=(1,))
-    all_valid = np.ones(probs.shape, bool)  # every mode counts: the same block-by-block check
+    all_valid = np.ones(probs.shape, bool)
     with pytest.raises(NonFiniteError, match=r"at index \[21, 6, 4, 1\]"):
         per_sample_displacement(bad, probs, gt, ks=(1,), mode_valid=all_valid)
+    padded = all_valid.copy()
+    padded[[0, 21], [2, 6]] = False  # the 2e6 mode is padding now, and so is a NaN mode in block 1
+    bad[0, 2] = np.nan
+    with pytest.raises(NonFiniteError, match=r"trajectories holds NaN at index \[22, 3, 1, 0\] \(1 bad values\)"):
+        per_sample_displacement(bad, probs, gt, ks=(1,), mode_valid=padded)
+    bad[22, 3, 1, 0] = 0.0
+    assert np.isfinite(per_sample_displacement(bad, probs, gt, ks=(1,), mode_valid=padded)["minADE_1"]).all()
 
 
 def test_within_and_all_finite():

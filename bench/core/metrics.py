@@ -153,16 +153,14 @@ def _check_displacement_inputs(
     ground_truth: NDArrayFloat,
     gt_valid: NDArrayBool | None,
     mode_valid: NDArrayBool | None,
-) -> tuple[NDArrayFloat, NDArrayFloat, NDArrayBool | None, bool]:
-    """Float64 predictions and ground truth, the bool `gt_valid`, and whether the trajectories
-    are still to be checked, after the shape checks and the finiteness checks of the module
-    docstring.
+) -> tuple[NDArrayFloat, NDArrayFloat, NDArrayBool | None, NDArrayBool | None]:
+    """Float64 predictions and ground truth and the bool `gt_valid` and `mode_valid`, after the
+    shape checks and the ground truth's finiteness check of the module docstring.
 
-    Where every mode counts (no `mode_valid`, or all True), the trajectories' check is left
-    to `_mode_errors`, which makes it on each block of samples as it reads the block, which
-    then stays in cache for the errors, instead of two more passes over the whole array in
-    memory. The first bad value of
-    either array is still the one reported, and the trajectories' before the ground truth's.
+    The trajectories' check is left to `_mode_errors`, which makes it on each block of
+    samples as it reads the block (the block then stays in cache for the errors), instead
+    of more passes over the whole array in memory. The first bad value of either array is
+    still the one reported, and the trajectories' before the ground truth's.
     """
     pred = np.asarray(trajectories, dtype=np.float64)
     gt = np.asarray(ground_truth, dtype=np.float64)
@@ -178,8 +176,9 @@ def _check_displacement_inputs(
         )
     if pred.shape[1] == 0 or pred.shape[2] == 0:
         raise ValueError(f"expected at least one mode and one future frame, got trajectories {pred.shape}")
-    if mode_valid is not None and np.shape(mode_valid) != pred.shape[:2]:
-        raise ValueError(f"expected mode_valid {pred.shape[:2]}, got {np.shape(mode_valid)}")
+    modes = None if mode_valid is None else np.asarray(mode_valid, dtype=bool)
+    if modes is not None and modes.shape != pred.shape[:2]:
+        raise ValueError(f"expected mode_valid {pred.shape[:2]}, got {modes.shape}")
     valid: NDArrayBool | None = None
     if gt_valid is not None:
         valid = np.asarray(gt_valid, dtype=bool)
@@ -188,14 +187,10 @@ def _check_displacement_inputs(
         if valid.size and not valid.any(1).all():
             b = int(np.argmin(valid.any(1)))
             raise DataFormatError(f"ground truth of sample {b} has no observed frame, so it has no score")
-    deferred = mode_valid is None or bool(np.all(mode_valid))
-    if not deferred:
-        _require_coordinates("trajectories", pred, mode_valid)
     if not all_finite(gt, valid, limit=MAX_ABS_COORD_M):
-        if deferred:
-            _require_coordinates("trajectories", pred, None)  # a bad trajectory is reported first
+        _require_coordinates("trajectories", pred, modes)  # a bad trajectory is reported first
         _require_coordinates("ground_truth", gt, valid)
-    return pred, gt, valid, deferred
+    return pred, gt, valid, modes
 
 
 def _require_coordinates(name: str, a: NDArrayFloat, mask: NDArrayBool | None) -> None:
@@ -215,10 +210,12 @@ def _block_samples(n_modes: int, n_frames: int) -> int:
 
 
 def _mode_errors(
-    pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None, check_trajectories: bool = False
+    pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None, mode_valid: NDArrayBool | None
 ) -> ModeErrors:
-    """`mode_errors` on checked inputs; with `check_trajectories`, `pred` is checked here, each
-    block as it is first read (`NonFiniteError` naming the first bad value of the whole array).
+    """`mode_errors` on checked ground truth. `pred` is checked here where `mode_valid`
+    (every mode when None), each block as it is first read: a min and a max, and a look
+    where the mask says only when they fail (padded modes may hold anything); a bad value
+    raises `NonFiniteError` naming the first bad index of the whole array.
 
     Block by block of samples: the differences and their squares in the input's layout
     (contiguous passes), dx^2 + dy^2 per (sample, mode, frame), and its square root written
@@ -244,8 +241,10 @@ def _mode_errors(
         for start in range(0, n_samples, step):
             stop = min(start + step, n_samples)
             block = pred[start:stop]
-            if check_trajectories and not within(block, MAX_ABS_COORD_M):
-                _require_coordinates("trajectories", pred, None)
+            if not within(block, MAX_ABS_COORD_M) and (
+                mode_valid is None or not all_finite(block, mode_valid[start:stop], limit=MAX_ABS_COORD_M)
+            ):
+                _require_coordinates("trajectories", pred, mode_valid)
             d = diff[: stop - start]
             np.subtract(block, gt[start:stop, None], out=d)
             np.multiply(d, d, out=d)
