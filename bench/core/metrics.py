@@ -30,8 +30,9 @@ ground truth (where `gt_valid`, unobserved frames may hold anything) and probabi
 be finite, and coordinates within `MAX_ABS_COORD_M`; otherwise `NonFiniteError` (a
 `BenchError`, exit 2 in the CLI) names the input and the first bad index. Every sample
 needs at least one valid mode and one observed ground-truth frame, or it has no score.
-Each check is a min and a max over the array (the trajectories', where every mode counts,
-block by block as the errors are computed), and a vectorised pass only when they fail.
+Each check is a min and a max over the array (the trajectories' block by block, as the
+errors are computed), and a vectorised pass that looks where the mask says only when they
+fail.
 """
 
 from __future__ import annotations
