@@ -24,13 +24,15 @@ Named flavours (README, "Metric definitions"):
   the one of minimum FDE, for minADE and brier-minFDE alike; av2-api issue #154 confirms the
   lowest-FDE selection for the AV2 leaderboard ("similar to the single-agent challenge").
 
-Inputs are checked before anything is computed, so that no bad number ever becomes a score
+Inputs are checked before any score is returned, so that no bad number ever becomes a score
 (README, "Reliability"): predictions (where `mode_valid`, padded modes may hold anything),
 ground truth (where `gt_valid`, unobserved frames may hold anything) and probabilities must
 be finite, and coordinates within `MAX_ABS_COORD_M`; otherwise `NonFiniteError` (a
 `BenchError`, exit 2 in the CLI) names the input and the first bad index. Every sample
 needs at least one valid mode and one observed ground-truth frame, or it has no score.
-Each check is one vectorised pass over the array.
+Each check is a min and a max over the array (the trajectories' block by block, as the
+errors are computed), and a vectorised pass that looks where the mask says only when they
+fail.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import numpy as np
 
 from bench.core.errors import DataFormatError, MissingDataError, UnknownNameError
 from bench.core.typing import NDArrayAny, NDArrayBool, NDArrayFloat, NDArrayInt
-from bench.core.validate import MAX_ABS_COORD_M, require_finite
+from bench.core.validate import MAX_ABS_COORD_M, all_finite, require_finite, within
 
 
 @dataclass(frozen=True)
@@ -152,9 +154,15 @@ def _check_displacement_inputs(
     ground_truth: NDArrayFloat,
     gt_valid: NDArrayBool | None,
     mode_valid: NDArrayBool | None,
-) -> tuple[NDArrayFloat, NDArrayFloat, NDArrayBool | None]:
-    """Float64 predictions and ground truth and the bool `gt_valid`, after the shape checks and
-    the finiteness checks of the module docstring (one `np.isfinite` pass over each array)."""
+) -> tuple[NDArrayFloat, NDArrayFloat, NDArrayBool | None, NDArrayBool | None]:
+    """Float64 predictions and ground truth and the bool `gt_valid` and `mode_valid`, after the
+    shape checks and the ground truth's finiteness check of the module docstring.
+
+    The trajectories' check is left to `_mode_errors`, which makes it on each block of
+    samples as it reads the block (the block then stays in cache for the errors), instead
+    of more passes over the whole array in memory. The first bad value of either array is
+    still the one reported, and the trajectories' before the ground truth's.
+    """
     pred = np.asarray(trajectories, dtype=np.float64)
     gt = np.asarray(ground_truth, dtype=np.float64)
     if (
@@ -169,8 +177,9 @@ def _check_displacement_inputs(
         )
     if pred.shape[1] == 0 or pred.shape[2] == 0:
         raise ValueError(f"expected at least one mode and one future frame, got trajectories {pred.shape}")
-    if mode_valid is not None and np.shape(mode_valid) != pred.shape[:2]:
-        raise ValueError(f"expected mode_valid {pred.shape[:2]}, got {np.shape(mode_valid)}")
+    modes = None if mode_valid is None else np.asarray(mode_valid, dtype=bool)
+    if modes is not None and modes.shape != pred.shape[:2]:
+        raise ValueError(f"expected mode_valid {pred.shape[:2]}, got {modes.shape}")
     valid: NDArrayBool | None = None
     if gt_valid is not None:
         valid = np.asarray(gt_valid, dtype=bool)
@@ -179,9 +188,10 @@ def _check_displacement_inputs(
         if valid.size and not valid.any(1).all():
             b = int(np.argmin(valid.any(1)))
             raise DataFormatError(f"ground truth of sample {b} has no observed frame, so it has no score")
-    _require_coordinates("trajectories", pred, mode_valid)
-    _require_coordinates("ground_truth", gt, valid)
-    return pred, gt, valid
+    if not all_finite(gt, valid, limit=MAX_ABS_COORD_M):
+        _require_coordinates("trajectories", pred, modes)  # a bad trajectory is reported first
+        _require_coordinates("ground_truth", gt, valid)
+    return pred, gt, valid, modes
 
 
 def _require_coordinates(name: str, a: NDArrayFloat, mask: NDArrayBool | None) -> None:
@@ -189,22 +199,71 @@ def _require_coordinates(name: str, a: NDArrayFloat, mask: NDArrayBool | None) -
     require_finite(name, a, mask, limit=MAX_ABS_COORD_M)
 
 
-def _mode_errors(pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None) -> ModeErrors:
-    """`mode_errors` on checked inputs."""
-    diff = pred - gt[:, None]
-    dist = np.sqrt(diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1])  # (B, K, T)
-    # Frames first, (T, B, K): each reduction over frames is then T - 1 elementwise passes
-    # over contiguous (B, K) planes instead of B * K short strided rows, several times faster.
-    planes = np.ascontiguousarray(np.moveaxis(dist, -1, 0))
-    n_frames = planes.shape[0]
+# Samples are processed in blocks whose differences, (n, K, T, 2) float64, fill about half a
+# megabyte: the block's working arrays then stay in the core's cache, and every pass of
+# `_mode_errors` after the first read of the block reads and writes cache, not memory.
+_BLOCK_BYTES: Final = 1 << 19
+
+
+def _block_samples(n_modes: int, n_frames: int) -> int:
+    """Samples per block of `_mode_errors` (at least one)."""
+    return max(1, _BLOCK_BYTES // (16 * n_modes * n_frames))
+
+
+def _mode_errors(
+    pred: NDArrayFloat, gt: NDArrayFloat, valid: NDArrayBool | None, mode_valid: NDArrayBool | None
+) -> ModeErrors:
+    """`mode_errors` on checked ground truth. `pred` is checked here where `mode_valid`
+    (every mode when None), each block as it is first read: a min and a max, and a look
+    where the mask says only when they fail (padded modes may hold anything); a bad value
+    raises `NonFiniteError` naming the first bad index of the whole array.
+
+    Block by block of samples: the differences and their squares in the input's layout
+    (contiguous passes), dx^2 + dy^2 per (sample, mode, frame), and its square root written
+    frames first, (T, n, K), so that each reduction over frames is T - 1 elementwise passes
+    over contiguous (n, K) planes, in frame order, instead of B * K short strided rows.
+    Frames a sample did not observe are set to 0 before the reductions: the sum is then the
+    sum over observed frames (adding +0.0 changes nothing), and so is the maximum (distances
+    are >= 0, and every sample observes a frame). Padded modes and unobserved frames may hold
+    anything, hence the `errstate`.
+    """
+    n_samples, n_modes, n_frames, _ = pred.shape
+    ade = np.empty((n_samples, n_modes))
+    fde = np.empty((n_samples, n_modes))
+    max_error = np.empty((n_samples, n_modes))
+    step = _block_samples(n_modes, n_frames)
+    width = min(step, n_samples)
+    diff = np.empty((width, n_modes, n_frames, 2))
+    squared = np.empty((width, n_modes, n_frames))
+    planes = np.empty((n_frames, width, n_modes))
+    unobserved = None if valid is None else ~valid.T  # (T, B)
+    last = None if valid is None else n_frames - 1 - np.argmax(valid[:, ::-1], axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for start in range(0, n_samples, step):
+            stop = min(start + step, n_samples)
+            block = pred[start:stop]
+            if not within(block, MAX_ABS_COORD_M) and (
+                mode_valid is None or not all_finite(block, mode_valid[start:stop], limit=MAX_ABS_COORD_M)
+            ):
+                _require_coordinates("trajectories", pred, mode_valid)
+            d = diff[: stop - start]
+            np.subtract(block, gt[start:stop, None], out=d)
+            np.multiply(d, d, out=d)
+            sq = squared[: stop - start]
+            np.add(d[..., 0], d[..., 1], out=sq)
+            dist = planes[:, : stop - start]  # (T, n, K)
+            np.sqrt(sq.transpose(2, 0, 1), out=dist)
+            if last is None or unobserved is None:
+                fde[start:stop] = dist[-1]
+            else:
+                fde[start:stop] = dist[last[start:stop], np.arange(stop - start)]
+                np.copyto(dist, 0.0, where=unobserved[:, start:stop, None])
+            np.sum(dist, axis=0, out=ade[start:stop])
+            np.max(dist, axis=0, out=max_error[start:stop])
     if valid is None:
-        return ModeErrors(planes.sum(0) / n_frames, planes[-1], planes.max(0))
-    observed = valid.T[:, :, None]  # (T, B, 1)
-    count = np.maximum(valid.sum(-1), 1)[:, None]
-    ade = np.where(observed, planes, 0.0).sum(0) / count
-    last = valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)
-    fde = planes[last, np.arange(valid.shape[0])]
-    max_error = np.where(observed, planes, -np.inf).max(0)
+        ade /= n_frames
+    else:
+        ade /= np.maximum(valid.sum(-1), 1)[:, None]
     return ModeErrors(ade, fde, max_error)
 
 
@@ -240,6 +299,18 @@ def _check_brier_probabilities(probs: NDArrayFloat, mode_valid: NDArrayBool | No
         )
 
 
+@dataclass(frozen=True)
+class _TopK:
+    """The running values over the modes of ranks 0..r, each (B,): the minimum FDE, the
+    minimum ADE (`min`) or the min-FDE mode's ADE (`of_min_fde`), that mode's probability
+    (brier) and whether every mode so far misses (max rules)."""
+
+    min_fde: NDArrayFloat
+    ade: NDArrayFloat
+    p_best: NDArrayFloat | None
+    all_miss: NDArrayBool | None
+
+
 def _metrics_at_ks(
     errors: ModeErrors,
     probs: NDArrayFloat,
@@ -248,49 +319,88 @@ def _metrics_at_ks(
     mode_valid: NDArrayBool | None,
 ) -> dict[int, dict[str, NDArrayFloat]]:
     """Per k of `ks`, `per_sample_metrics` on checked inputs (probabilities >= 0 where valid
-    for a flavour with brier-minFDE). The modes are put in rank order once; the top k are
-    then the first k columns, so the minima over the top k of every k are one running
-    minimum, and a miss under the max rules one running `and`."""
-    order = _order(probs, mode_valid)
+    for a flavour with brier-minFDE).
 
-    def ranked(a: NDArrayAny, fill: float) -> NDArrayAny:
-        out = np.take_along_axis(a, order, axis=1)
-        return out if valid_ranked is None else np.where(valid_ranked, out, fill)
-
-    valid_ranked = None if mode_valid is None else np.take_along_axis(mode_valid, order, axis=1)
-    fde = ranked(errors.fde, np.inf)
-    ade = ranked(errors.ade, np.inf)
-    running_fde = np.minimum.accumulate(fde, axis=1)
-    running_ade = np.minimum.accumulate(ade, axis=1) if flavour.ade_rule == "min" else None
-    d = flavour.miss_threshold_m
-    running_miss = None
-    if flavour.miss_rule != "fde_gt":
-        worst = ranked(errors.max_error, np.inf)
-        running_miss = np.logical_and.accumulate(worst >= d if flavour.miss_rule == "max_ge" else worst > d, axis=1)
-    p_ranked = ranked(probs, 0.0) if flavour.brier else None
-    rows = np.arange(fde.shape[0])
-    out: dict[int, dict[str, NDArrayFloat]] = {}
+    The modes are ranked once, and the per-mode values gathered ranks first, as (R, B)
+    planes for the R = min(max k, K) ranks any k looks at (a padded mode ranks last and
+    reads as FDE = ADE = max error = inf). The top k are then the first k planes, so the
+    values of every k come from one pass over the R planes: a running minimum (minFDE, and
+    minADE under `min`), the ADE and probability of the running min-FDE mode (`of_min_fde`:
+    a later rank takes over only at a strictly lower FDE, so among modes of equal FDE the
+    most probable wins, as Argoverse's evaluation takes the first minimum of the sorted
+    modes) and a running `and` of the misses (max rules). Minima, selections and `and` are
+    exact, so the values are those of a per-k minimum over the top k.
+    """
     for k in ks:
         _check_k(k)
-        last = min(k, fde.shape[1]) - 1
-        min_fde = running_fde[:, last]
-        per: dict[str, NDArrayFloat] = {"minFDE": min_fde}
-        if running_ade is not None:
-            per["minADE"] = running_ade[:, last]
-        else:
-            # The min-FDE mode; among modes of equal FDE the most probable (the first in rank
-            # order), as Argoverse's evaluation takes the first minimum of the sorted modes.
-            best = np.argmin(fde[:, : last + 1], axis=1)
-            per["minADE"] = ade[rows, best]
-            if p_ranked is not None:
-                total = p_ranked[:, : last + 1].sum(1)
-                if (total <= 0).any():
-                    b = int(np.argmax(total <= 0))
-                    raise DataFormatError(
-                        f"the top-{k} probabilities of sample {b} sum to {total[b]:g}; brier-minFDE needs a positive sum"
-                    )
-                per["brier-minFDE"] = min_fde + (1.0 - p_ranked[rows, best] / total) ** 2
-        miss = min_fde > d if running_miss is None else running_miss[:, last]
+    if not ks:
+        return {}
+    n_samples, n_modes = probs.shape
+    n_ranks = min(max(ks), n_modes)
+    order = _order(probs, mode_valid)[:, :n_ranks]
+    # (R, B) positions in the flattened (B, K) arrays: entry [r, b] is sample b's rank-r mode.
+    flat = np.ascontiguousarray((order + (np.arange(n_samples) * n_modes)[:, None]).T)
+    padded = None if mode_valid is None else ~mode_valid.ravel()[flat]
+
+    def by_rank(name: str, a: NDArrayAny, fill: float) -> NDArrayFloat:
+        values = np.ascontiguousarray(a, dtype=np.float64)
+        if values.shape != probs.shape:
+            raise ValueError(f"expected {name} {probs.shape} like the probabilities, got {values.shape}")
+        out: NDArrayFloat = values.ravel()[flat]
+        if padded is not None:
+            np.copyto(out, fill, where=padded)
+        return out
+
+    fde = by_rank("errors.fde", errors.fde, np.inf)
+    ade = by_rank("errors.ade", errors.ade, np.inf)
+    d = flavour.miss_threshold_m
+    misses = None
+    if flavour.miss_rule != "fde_gt":
+        worst = by_rank("errors.max_error", errors.max_error, np.inf)
+        misses = worst >= d if flavour.miss_rule == "max_ge" else worst > d
+    # brier-minFDE is the min-FDE mode's (`of_min_fde`); a `min` flavour has no such mode.
+    with_brier = flavour.brier and flavour.ade_rule == "of_min_fde"
+    p_ranked = by_rank("probabilities", probs, 0.0) if with_brier else None
+    wanted = {min(k, n_modes) - 1 for k in ks}
+    min_fde, min_ade = fde[0].copy(), ade[0].copy()
+    p_best = None if p_ranked is None else p_ranked[0].copy()
+    all_miss = None if misses is None else misses[0].copy()
+    at: dict[int, _TopK] = {}
+    for r in range(n_ranks):
+        if r:
+            if flavour.ade_rule == "min":
+                np.minimum(min_ade, ade[r], out=min_ade)
+            else:
+                better = fde[r] < min_fde
+                np.copyto(min_ade, ade[r], where=better)
+                if p_best is not None and p_ranked is not None:
+                    np.copyto(p_best, p_ranked[r], where=better)
+            np.minimum(min_fde, fde[r], out=min_fde)
+            if all_miss is not None and misses is not None:
+                np.logical_and(all_miss, misses[r], out=all_miss)
+        if r in wanted:
+            at[r] = _TopK(
+                min_fde.copy(),
+                min_ade.copy(),
+                None if p_best is None else p_best.copy(),
+                None if all_miss is None else all_miss.copy(),
+            )
+    # Probabilities sample by sample (B, R), summed over the top k along rows as before.
+    p_rows = None if p_ranked is None else np.ascontiguousarray(p_ranked.T)
+    out: dict[int, dict[str, NDArrayFloat]] = {}
+    for k in ks:
+        last = min(k, n_modes) - 1
+        top = at[last]
+        per: dict[str, NDArrayFloat] = {"minFDE": top.min_fde.copy(), "minADE": top.ade.copy()}
+        if p_rows is not None and top.p_best is not None:
+            total = p_rows[:, : last + 1].sum(1)
+            if (total <= 0).any():
+                b = int(np.argmax(total <= 0))
+                raise DataFormatError(
+                    f"the top-{k} probabilities of sample {b} sum to {total[b]:g}; brier-minFDE needs a positive sum"
+                )
+            per["brier-minFDE"] = top.min_fde + (1.0 - top.p_best / total) ** 2
+        miss = top.min_fde > d if top.all_miss is None else top.all_miss
         per["miss"] = miss.astype(np.float64)
         out[k] = per
     return out
