@@ -282,6 +282,27 @@ class DatasetAdapter(abc.ABC):
             bad_neighbour_frames=self.bad_neighbour_frames,
         )
 
+    def sample_cache_folder(self, workers: int = 1) -> Path:
+        """The folder of the split's parsed-sample cache (`bench.core.sample_cache`), for
+        random access to its samples (`SampleCacheReader`); a split without a current cache
+        is read once first (with `workers` processes), whatever `$TRAJSET_BENCH_SAMPLE_CACHE`
+        says. Raises `BenchError` naming the folder when its samples cannot be cached."""
+        from bench.core import sample_cache as sc
+
+        key = _cache_key(self.cache_identity())
+        folder = sc.cache_root() / f"{self.name}-{self.split}-{key}"
+        if sc.read_meta(folder, key) is None:
+            for _ in self.samples(workers, cache=True):
+                pass
+        if sc.read_meta(folder, key) is None:
+            raise BenchError(
+                "the split's samples could not be written to the parsed-sample cache (samples of "
+                "different lengths, a string with a newline, or a folder the suite did not make)",
+                dataset=self.name,
+                path=folder,
+            )
+        return folder
+
 
 SAMPLE_CACHE_ENV = "TRAJSET_BENCH_SAMPLE_CACHE"
 POOL_CHUNK_SCENES = 8  # scenes per task: amortises the pool's round trip without hurting the order

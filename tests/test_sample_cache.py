@@ -99,3 +99,38 @@ def test_a_folder_it_did_not_make_is_left_alone(embedded_root, tmp_path, monkeyp
     (mine / "notes.txt").write_text("mine")
     assert len(list(adapter.samples())) == 100  # read from the files, no cache written there
     assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+
+
+@pytest.mark.parametrize(("dataset", "split"), [("argoverse1", "val"), ("nuscenes", "mini_val")])
+def test_the_random_access_reader_gives_the_same_samples_by_index(dataset, split, embedded_root):
+    import pickle
+
+    adapter = open_dataset(dataset, None, split)
+    parsed = list(open_dataset(dataset, None, split))
+    reader = sample_cache.SampleCacheReader(adapter.sample_cache_folder())
+    assert len(reader) == len(parsed) > 0
+    order = np.random.default_rng(0).permutation(len(parsed))  # any order: each read stands alone
+    for i in order:
+        _same(reader[int(i)], parsed[i])
+    _same(reader[-1], parsed[-1])
+    with pytest.raises(IndexError):
+        reader[len(parsed)]
+    reader[0]  # file handles are open now; a pickled copy carries none, nor any sample data
+    blob = pickle.dumps(reader)
+    assert len(blob) < 64 * len(parsed) + 4096
+    _same(pickle.loads(blob)[3], parsed[3])
+
+
+def test_the_reader_refuses_a_truncated_column_naming_the_folder(embedded_root, tmp_path):
+    import shutil
+
+    from bench.core.errors import DataFormatError
+
+    folder = open_dataset("argoverse1", None, "val").sample_cache_folder()
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    column = copy / "neighbour_xy"
+    column.write_bytes(column.read_bytes()[:-8])
+    with pytest.raises(DataFormatError, match="neighbour_xy") as info:
+        sample_cache.SampleCacheReader(copy)
+    assert str(copy) in str(info.value)

@@ -7,7 +7,13 @@ future, sizes, scalars), the neighbours of every sample concatenated with an off
 one text file per string column, and an index into the table of distinct map references.
 `SampleCacheWriter` streams samples into a temporary folder and renames it into place only
 when the whole split was read; `read_samples` maps the files read-only and rebuilds each
-Sample as the adapter made it (the same values, dtypes, shapes and read-only flags).
+Sample as the adapter made it (the same values, dtypes, shapes and read-only flags), in
+order; `SampleCacheReader` gives the same Samples by index (random access for training
+inputs drawn on the fly), holding only small per-sample offset arrays in memory.
+
+Each string file has a per-sample byte-offset table (`string_offsets`,
+`neighbour_string_offsets`: (N + 1,) int64, the byte where sample i's lines start), so one
+sample's strings are read without scanning the file.
 
 The folder's name carries the key the adapter computes (`adapters.base`: the split's
 files, the protocol and the code), so a change to any of them reads the split again.
@@ -27,8 +33,9 @@ from bench.core.atomic import atomic_dir
 from bench.core.errors import DataFormatError
 from bench.core.outputs import read_marker
 from bench.core.schema import MapRef, Sample
+from bench.core.typing import NDArrayAny
 
-FORMAT: Final = 1
+FORMAT: Final = 2  # 2: per-sample byte offsets of the string files
 META_JSON: Final = "meta.json"
 # Per-sample arrays: field -> (dtype, trailing shape as named lengths).
 ARRAYS: Final = {
@@ -50,6 +57,7 @@ NEIGHBOUR_ARRAYS: Final = {
     "neighbour_size_m": ("float64", (2,)),
 }
 NEIGHBOUR_STRINGS: Final = ("neighbour_ids", "neighbour_categories")
+STRING_FILES: Final = {"strings": "string_offsets", "neighbour_strings": "neighbour_string_offsets"}
 
 
 class CannotCache(Exception):
@@ -78,17 +86,21 @@ class SampleCacheWriter:
         self._constants: dict[str, str] = {}
         self._maps: dict[MapRef, int] = {}
         self._offsets = [0]
+        self._string_offsets: dict[str, list[int]] = {name: [0] for name in STRING_FILES}
 
-    def _file(self, name: str, binary: bool = True) -> Any:
+    def _file(self, name: str) -> Any:
         if name not in self._files:
-            self._files[name] = (self._tmp / name).open("wb" if binary else "w", encoding=None if binary else "utf-8")
+            self._files[name] = (self._tmp / name).open("wb")
         return self._files[name]
 
     def _strings(self, name: str, values: Any) -> None:
         text = "".join(f"{v}\n" for v in values)
         if text.count("\n") != len(values):
             raise CannotCache(f"a {name} holds a newline")
-        self._file(f"{name}.txt", binary=False).write(text)
+        data = text.encode("utf-8")
+        self._file(f"{name}.txt").write(data)
+        offsets = self._string_offsets[name]
+        offsets.append(offsets[-1] + len(data))
 
     def add(self, sample: Sample) -> None:
         """Append one sample."""
@@ -117,6 +129,9 @@ class SampleCacheWriter:
         """Write the offsets and `meta.json` (with the adapter's per-scene `notes`) and put the
         cache in place."""
         self._file("neighbour_offsets").write(np.asarray(self._offsets, dtype=np.int64).tobytes())
+        for name, column in STRING_FILES.items():
+            self._file(f"{name}.txt")  # an empty split column still exists
+            self._file(column).write(np.asarray(self._string_offsets[name], dtype=np.int64).tobytes())
         for fh in self._files.values():
             fh.close()
         meta = {
@@ -231,6 +246,140 @@ def _samples(
         sample = object.__new__(Sample)
         sample.__dict__.update(fields)
         yield sample
+
+
+class SampleCacheReader:
+    """Random access to the samples of a complete cache folder: `len(reader)`, and
+    `reader[i]` the i-th sample written, the same Sample `read_samples` gives.
+
+    Each item is read with positional reads (`os.pread`) of its rows from the column files,
+    which are opened lazily in each process (a copy pickled to a DataLoader worker carries
+    the folder and the offset tables, never a file handle or sample data). Positional reads
+    rather than memory maps: a mapped page a process has touched counts in its RSS, so
+    reading an epoch's samples through maps would grow every worker's RSS with the split;
+    read like this, the page cache holds the files and the process holds only the small
+    per-sample index arrays (neighbour, string and map offsets: 28 bytes a sample).
+
+    Opening checks meta.json (marker, format), every column's size against the counts, and
+    the offset tables (running counts, in range): a truncated or foreign cache is a
+    `DataFormatError` naming the folder.
+    """
+
+    def __init__(self, folder: Path | str) -> None:
+        """Open the cache in `folder` (a complete cache written by `SampleCacheWriter`)."""
+        self.folder = Path(folder)
+        if read_marker(self.folder) != "sample_cache":
+            raise DataFormatError("not a parsed-sample cache (no marker)", path=self.folder)
+        try:
+            meta = json.loads((self.folder / META_JSON).read_text())
+        except (OSError, ValueError) as exc:
+            raise DataFormatError(f"unreadable {META_JSON} ({exc})", path=self.folder) from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            raise DataFormatError(f"cache format {meta.get('format')!r}, expected {FORMAT}", path=self.folder)
+        self.meta: dict[str, Any] = meta
+        n, total = int(meta["count"]), int(meta["neighbours"])
+        lengths = {k: int(v) for k, v in meta["lengths"].items()}
+        self._count = n
+        # per column: (file name, dtype, per-row shape, per-row bytes)
+        self._rows: dict[str, tuple[str, np.dtype[Any], tuple[int, ...], int]] = {}
+        for name, (dt, spec) in [*ARRAYS.items(), *NEIGHBOUR_ARRAYS.items(), ("scalars", ("float64", (len(SCALARS),)))]:
+            shape = _shape(spec, lengths)
+            dtype = np.dtype(dt)
+            rows = total if name in NEIGHBOUR_ARRAYS else n
+            self._check_size(name, rows * int(np.prod(shape, dtype=np.int64)) * dtype.itemsize)
+            self._rows[name] = (name, dtype, shape, int(np.prod(shape, dtype=np.int64)) * dtype.itemsize)
+        self._neighbour_offsets = self._index("neighbour_offsets", np.int64, n + 1, total)
+        self._string_offsets = {
+            name: self._index(column, np.int64, n + 1, self._file_size(f"{name}.txt"))
+            for name, column in STRING_FILES.items()
+        }
+        self._map_index = np.fromfile(self.folder / "map_index", dtype=np.int32) if n else np.zeros(0, np.int32)
+        self._maps = [MapRef(*r) for r in meta["maps"]]
+        if self._map_index.shape != (n,) or ((self._map_index < -1) | (self._map_index >= len(self._maps))).any():
+            raise DataFormatError("map_index is truncated or out of range", path=self.folder)
+        self._constants = dict(meta["constants"])
+        self._handles: dict[str, Any] = {}
+        self._pid = -1
+
+    def _file_size(self, name: str) -> int:
+        path = self.folder / name
+        return path.stat().st_size if path.is_file() else -1
+
+    def _check_size(self, name: str, expected: int) -> None:
+        size = self._file_size(name)
+        if size != expected:
+            raise DataFormatError(f"column {name} holds {size} bytes, expected {expected}", path=self.folder)
+
+    def _index(self, name: str, dtype: Any, length: int, end: int) -> NDArrayAny:
+        """An offset table: `length` running counts from 0 to `end`, read into memory."""
+        self._check_size(name, length * np.dtype(dtype).itemsize)
+        table = np.fromfile(self.folder / name, dtype=dtype)
+        if table[0] != 0 or table[-1] != end or (np.diff(table) < 0).any():
+            raise DataFormatError(f"{name} is not a running count", path=self.folder)
+        return table
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_handles"], state["_pid"] = {}, -1  # file handles stay in the process that opened them
+        return state
+
+    def _read(self, name: str, offset: int, size: int) -> bytes:
+        if self._pid != os.getpid():  # first read in this process (or in a forked child)
+            self._handles, self._pid = {}, os.getpid()
+        handle = self._handles.get(name)
+        if handle is None:
+            handle = self._handles[name] = (self.folder / name).open("rb", buffering=0)
+        data = os.pread(handle.fileno(), size, offset)
+        if len(data) != size:
+            raise DataFormatError(f"column {name} ended early (read {len(data)} of {size} bytes)", path=self.folder)
+        return data
+
+    def _array(self, name: str, first: int, rows: int) -> NDArrayAny:
+        """Rows [first, first + rows) of a column as a read-only array (shape (rows, *row))."""
+        file, dtype, shape, row_bytes = self._rows[name]
+        if rows == 0:
+            empty = np.zeros((0, *shape), dtype)
+            empty.setflags(write=False)
+            return empty
+        data = self._read(file, first * row_bytes, rows * row_bytes)
+        return np.frombuffer(data, dtype=dtype).reshape(rows, *shape)  # bytes: read-only, contiguous
+
+    def _lines(self, name: str, i: int) -> list[str]:
+        offsets = self._string_offsets[name]
+        a, b = int(offsets[i]), int(offsets[i + 1])
+        return self._read(f"{name}.txt", a, b - a).decode("utf-8").split("\n")[:-1] if b > a else []
+
+    def __getitem__(self, index: int) -> Sample:
+        """The `index`-th sample (0 <= index < len; negative indices count from the end)."""
+        n = self._count
+        i = int(index)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"sample {index} of a {n}-sample cache")
+        a, b = int(self._neighbour_offsets[i]), int(self._neighbour_offsets[i + 1])
+        m = b - a
+        fields: dict[str, Any] = dict(self._constants)
+        strings = self._lines("strings", i)
+        neighbour_strings = self._lines("neighbour_strings", i)
+        if len(strings) != len(STRINGS) or len(neighbour_strings) != 2 * m:
+            raise DataFormatError(f"sample {i}'s strings do not match its counts", path=self.folder)
+        fields.update(zip(STRINGS, strings, strict=True))
+        fields.update(zip(SCALARS, self._array("scalars", i, 1)[0].tolist(), strict=True))
+        for name in ARRAYS:
+            fields[name] = self._array(name, i, 1)[0]
+        for name in NEIGHBOUR_ARRAYS:
+            fields[name] = self._array(name, a, m)
+        fields["neighbour_ids"] = tuple(neighbour_strings[:m])
+        fields["neighbour_categories"] = tuple(neighbour_strings[m:])
+        k = int(self._map_index[i])
+        fields["map_ref"] = None if k < 0 else self._maps[k]
+        sample = object.__new__(Sample)  # validated when the adapter built it (see `_samples`)
+        sample.__dict__.update(fields)
+        return sample
 
 
 def cache_root() -> Path:
