@@ -1,5 +1,7 @@
-"""torch access to a feature cache: a Dataset over the memory-mapped arrays and a seeded
-DataLoader (workers, optional DistributedSampler) for training and evaluation."""
+"""torch access to model inputs: a Dataset over a feature cache's memory-mapped arrays
+(`CachedFeatures`), one that draws the same items on the fly from a split's parsed-sample
+cache (`StreamedFeatures`, no raster cache), and a seeded DataLoader (workers, optional
+DistributedSampler) for training and evaluation."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from bench.core.typing import NDArrayAny
 from bench.inputs.feature_cache import FeatureCache
+from bench.inputs.streamed import StreamedInputs
 
 # ImageNet statistics (SPEC 2.3: divide by 255, then normalise as the pretrained weights expect)
 IMAGENET_MEAN: Final = (0.485, 0.456, 0.406)
@@ -22,15 +25,56 @@ _MEAN: Final = np.asarray(IMAGENET_MEAN, dtype=np.float32)
 _STD: Final = np.asarray(IMAGENET_STD, dtype=np.float32)
 
 
+def _normalisation_luts() -> NDArrayAny:
+    """(3, 1, 256) float32: channel c's model input for each uint8 value, computed with the
+    float32 steps of the definition (/ 255, - mean, / std), so a lookup gives those values."""
+    values = np.arange(256, dtype=np.float32) / np.float32(255.0)
+    return np.ascontiguousarray(((values[:, None] - _MEAN) / _STD).T.reshape(3, 1, 256))
+
+
+_LUTS: Final = _normalisation_luts()
+
+
 def image_tensor(raster: NDArrayAny) -> torch.Tensor:
     """A (H, W, 3) uint8 RGB raster as the (3, H, W) float32 model input: divided by 255,
     then normalised with the ImageNet statistics (training and prediction both use this).
 
-    In numpy, float32 op by op (the same values, bit for bit, as the same steps in torch):
-    torch's intra-op threads cost more than these small per-sample operations, and on a busy
-    2-core machine made them ten times slower than training needs."""
-    image = np.asarray(raster, dtype=np.float32) / np.float32(255.0)
-    return torch.from_numpy((image - _MEAN) / _STD).permute(2, 0, 1)
+    One table lookup per channel (`cv2.LUT`) into a contiguous (3, H, W) array: the same
+    values, bit for bit, as those steps in float32 (each output depends on one uint8 value,
+    and the table holds the steps' results for all 256), about ten times faster than the
+    three elementwise passes and the strided copy a permuted view costs when batched;
+    torch's intra-op threads cost more than these per-sample operations on a busy machine."""
+    import cv2
+
+    image = np.ascontiguousarray(raster, dtype=np.uint8)
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"image_tensor: expected an (H, W, 3) raster, got shape {image.shape}")
+    out = np.empty((3, image.shape[0], image.shape[1]), np.float32)
+    for c, channel in enumerate(cv2.split(image)):
+        out[c] = cv2.LUT(channel, _LUTS[c])
+    return torch.from_numpy(out)
+
+
+def feature_item(
+    index: int,
+    raster: NDArrayAny,
+    state: NDArrayAny,
+    future: NDArrayAny,
+    future_valid: NDArrayAny,
+    onroad: NDArrayAny | None,
+) -> dict[str, torch.Tensor]:
+    """The training item of one sample's features (see `CachedFeatures`); each tensor owns
+    a copy of its values."""
+    out = {
+        "image": image_tensor(raster),
+        "state": torch.from_numpy(np.array(state, dtype=np.float32)),
+        "future": torch.from_numpy(np.array(future, dtype=np.float32)),
+        "future_valid": torch.from_numpy(np.array(future_valid).astype(bool)),
+        "index": torch.tensor(index),
+    }
+    if onroad is not None:
+        out["onroad"] = torch.from_numpy(np.array(onroad).astype(np.float32))
+    return out
 
 
 class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
@@ -63,19 +107,48 @@ class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return int(self.indices.shape[0])
 
+    @property
+    def onroad_size(self) -> int | None:
+        """K, the number of on-road labels an item has, or None when the cache has none."""
+        labels = self.cache.onroad
+        return None if labels is None else int(labels.shape[1])
+
     def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
         i = int(self.indices[item])
         c = self.cache
-        out = {
-            "image": image_tensor(c.rasters[i]),
-            "state": torch.from_numpy(np.array(c.states[i])),
-            "future": torch.from_numpy(np.array(c.futures[i])),
-            "future_valid": torch.from_numpy(np.array(c.future_valid[i]).astype(bool)),
-            "index": torch.tensor(i),
-        }
-        if c.onroad is not None:
-            out["onroad"] = torch.from_numpy(np.array(c.onroad[i]).astype(np.float32))
-        return out
+        onroad = None if c.onroad is None else c.onroad[i]
+        return feature_item(i, c.rasters[i], c.states[i], c.futures[i], c.future_valid[i], onroad)
+
+
+class StreamedFeatures(Dataset[dict[str, torch.Tensor]]):
+    """The items of `CachedFeatures`, drawn on the fly: the same tensors, bit for bit, as a
+    feature cache built from the same samples with the same raster, set and drivable maps.
+
+    `inputs` (`bench.inputs.streamed.StreamedInputs`) reads each sample from the split's
+    parsed-sample cache and renders it in the process asking (each DataLoader worker builds
+    its own map canvases); `indices` selects and orders the samples (all by default), and
+    an item's `index` is the sample's position in the split, as a cache's is.
+    """
+
+    def __init__(self, inputs: StreamedInputs, indices: NDArrayAny | None = None) -> None:
+        self.inputs = inputs
+        n = len(inputs)
+        self.indices = np.arange(n) if indices is None else np.asarray(indices, dtype=np.int64)
+        if len(self.indices) and not (self.indices.min() >= 0 and self.indices.max() < n):
+            raise IndexError(f"StreamedFeatures: indices outside the split's {n} samples")
+
+    @property
+    def onroad_size(self) -> int | None:
+        """K, the number of on-road labels an item has, or None without a set."""
+        return self.inputs.onroad_size
+
+    def __len__(self) -> int:
+        return int(self.indices.shape[0])
+
+    def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
+        i = int(self.indices[item])
+        f = self.inputs.features(i)
+        return feature_item(i, f.raster, f.state, f.future, f.future_valid, f.onroad)
 
 
 def make_loader(

@@ -75,3 +75,50 @@ def test_image_tensor_is_the_torch_normalisation_bit_for_bit():
     got = image_tensor(raster)
     assert got.dtype == torch.float32 and got.shape == (3, 16, 16)
     assert torch.equal(got, reference)
+
+
+def _streamed(feature_dir, split="val", **raster_overrides):
+    from bench.datasets import open_dataset
+    from bench.inputs.raster import get_raster_config
+    from bench.inputs.streamed import StreamedInputs
+    from bench.inputs.trajsets import load_trajectory_set
+    from methods.data import StreamedFeatures
+
+    adapter = open_dataset("argoverse1", None, split)
+    ts = load_trajectory_set(feature_dir.parent / "set.npz", adapter.protocol)
+    inputs = StreamedInputs(
+        adapter.sample_cache_folder(),
+        get_raster_config("cpu", **raster_overrides),
+        adapter.load_map,
+        future_steps=adapter.protocol.future_steps,
+        drivable=adapter.drivable_raster,
+        set_xy=ts.trajectories,
+    )
+    return StreamedFeatures(inputs)
+
+
+def test_streamed_items_are_the_cached_items_bit_for_bit(feature_dir):
+    """Drawn on the fly in 2 worker processes, every item equals the feature cache's (built by
+    `features build` from the same split, raster preset and set): every tensor, bit for bit."""
+    from methods.data import CachedFeatures, make_loader
+
+    cached, streamed = CachedFeatures(feature_dir), _streamed(feature_dir)
+    assert len(streamed) == len(cached) == 100 and streamed.onroad_size == cached.onroad_size > 0
+
+    def batches(ds, workers):
+        return list(make_loader(ds, batch_size=16, shuffle=True, seed=5, workers=workers))
+
+    for a, b in zip(batches(cached, 0), batches(streamed, 2), strict=True):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), k
+    subset = type(streamed)(streamed.inputs, np.array([7, 3]))
+    assert [int(subset[j]["index"]) for j in range(2)] == [7, 3]
+    assert torch.equal(subset[0]["image"], cached[7]["image"])
+
+
+def test_streamed_map_only_rasters_differ_from_the_full_ones(feature_dir):
+    """The map-only variant (pretraining: no agents) is a raster option, drawn as asked."""
+    full, maponly = _streamed(feature_dir), _streamed(feature_dir, draw_agents=False)
+    a, b = full[0], maponly[0]
+    assert not torch.equal(a["image"], b["image"]) and torch.equal(a["onroad"], b["onroad"])

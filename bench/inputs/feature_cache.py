@@ -16,7 +16,7 @@ Layout of a cache folder (written into a temporary sibling, then renamed):
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, BinaryIO, Final
 
@@ -33,6 +33,64 @@ from bench.inputs.raster import RasterConfig, Rasterizer
 from bench.inputs.trajsets import TrajectorySet
 
 CACHE_FORMAT: Final = 2  # 2: lanes stop at the devkit's 50 m square, walkways drawn
+
+
+@dataclass(frozen=True)
+class SampleFeatures:
+    """One sample's model inputs and targets, as a feature cache stores them.
+
+    Attributes:
+        raster: (H, W, 3) uint8 RGB raster (`Rasterizer.render`).
+        state: (3,) float32 speed m/s, acceleration m/s^2, yaw rate rad/s.
+        future: (T, 2) float32 agent-frame ground truth, metres.
+        future_valid: (T,) uint8, 1 where the future frame was observed.
+        pose: (3,) float64 present x, y (global metres) and yaw (radians).
+        onroad: (K,) uint8 on-road labels of the set's members, or None without a set.
+    """
+
+    raster: NDArrayAny
+    state: NDArrayAny
+    future: NDArrayAny
+    future_valid: NDArrayAny
+    pose: NDArrayAny
+    onroad: NDArrayAny | None
+
+
+def sample_features(
+    s: Sample,
+    rasterizer: Rasterizer,
+    drivable: Callable[[MapRef], DrivableRaster] | None,
+    set_xy: NDArrayAny | None,
+    future_steps: int,
+) -> SampleFeatures:
+    """The features of one sample: what `build_feature_cache` writes for it, and what
+    streamed inputs (`bench.inputs.streamed`) draw on the fly, so both give the same bytes.
+
+    `set_xy` (K, T, 2) agent-frame set members (metres) ask for off-road labels, which need
+    `drivable` (the adapter's `drivable_raster`) and the sample's map.
+    """
+    if s.future_xy.shape[0] != future_steps:
+        raise DataFormatError(
+            f"sample {s.key} has {s.future_xy.shape[0]} future frames, expected {future_steps}", dataset=s.dataset
+        )
+    raster = rasterizer.render(s)  # first, as before: a sample without a map fails here naming it
+    onroad = None
+    if set_xy is not None:
+        if drivable is None:
+            raise ValueError("off-road labels need the adapter's drivable rasters")
+        if s.map_ref is None:
+            raise MissingMapError(
+                f"sample {s.key} has no map, so off-road labels cannot be computed", dataset=s.dataset
+            )
+        onroad = onroad_labels(set_xy, s.present_xy, s.present_yaw, drivable(s.map_ref)).astype(np.uint8)
+    return SampleFeatures(
+        raster=raster,
+        state=np.array([s.speed_mps, s.accel_mps2, s.yaw_rate_radps], np.float32),
+        future=s.future_agent_xy.astype(np.float32),
+        future_valid=s.future_valid.astype(np.uint8),
+        pose=np.array([*s.present_xy, s.present_yaw], np.float64),
+        onroad=onroad,
+    )
 
 
 def build_feature_cache(
@@ -59,25 +117,17 @@ def build_feature_cache(
         }
         keys: list[str] = []
         map_refs: list[dict[str, str] | None] = []
+        set_xy = None if trajectory_set is None else trajectory_set.trajectories
         try:
             for s in samples:
-                if s.future_xy.shape[0] != future_steps:
-                    raise DataFormatError(
-                        f"sample {s.key} has {s.future_xy.shape[0]} future frames, expected {future_steps}",
-                        dataset=s.dataset,
-                    )
-                files["rasters.u8"].write(rasterizer.render(s).tobytes())
-                files["states.f32"].write(np.array([s.speed_mps, s.accel_mps2, s.yaw_rate_radps], np.float32).tobytes())
-                files["futures.f32"].write(s.future_agent_xy.astype(np.float32).tobytes())
-                files["future_valid.u8"].write(s.future_valid.astype(np.uint8).tobytes())
-                files["poses.f64"].write(np.array([*s.present_xy, s.present_yaw], np.float64).tobytes())
-                if trajectory_set is not None and drivable is not None:
-                    if s.map_ref is None:
-                        raise MissingMapError(
-                            f"sample {s.key} has no map, so off-road labels cannot be computed", dataset=s.dataset
-                        )
-                    r = onroad_labels(trajectory_set.trajectories, s.present_xy, s.present_yaw, drivable(s.map_ref))
-                    files["onroad.u8"].write(r.astype(np.uint8).tobytes())
+                f = sample_features(s, rasterizer, drivable, set_xy, future_steps)
+                files["rasters.u8"].write(f.raster.tobytes())
+                files["states.f32"].write(f.state.tobytes())
+                files["futures.f32"].write(f.future.tobytes())
+                files["future_valid.u8"].write(f.future_valid.tobytes())
+                files["poses.f64"].write(f.pose.tobytes())
+                if f.onroad is not None:
+                    files["onroad.u8"].write(f.onroad.tobytes())
                 keys.append(s.key)
                 map_refs.append(None if s.map_ref is None else asdict(s.map_ref))
                 if progress is not None:
