@@ -41,9 +41,10 @@ SetMethod = Literal["greedy", "kmeans"]
 SetPool = Literal["uncovered", "all"]  # the greedy cover's candidates (bench.inputs.trajsets.SetPool)
 # Fields added after runs were first stored: a stored config.json without them reads with
 # their default (so earlier runs stay readable).
-LATER_FIELDS: Final = frozenset({"set_pool"})
+LATER_FIELDS: Final = frozenset({"set_pool", "inputs"})
 OptimizerName = Literal["sgd", "adam"]
 OffroadReduction = Literal["sum", "mean"]
+InputsMode = Literal["cached", "streamed"]  # how training reads its inputs (TrainConfig.inputs)
 BACKBONES: Final = get_args(BackboneName)
 MAX_SEED: Final = 2**32 - 1  # numpy and torch generators are seeded with seed * small primes
 # `backbone_weights` words; anything else is a file path (`./imagenet` names a file so called)
@@ -182,6 +183,11 @@ class TrainConfig:
         map_only_epochs: map-only off-road pretraining epochs before training (rasters
             without agents, loss Omega only, agent state 0); methods with a set only.
         seed, workers: reproducibility and DataLoader worker processes.
+        inputs: how training reads its inputs: `cached` renders the train split into a
+            feature cache first (raw rasters, 480 KB a sample at 400 x 400; the CPU
+            configs), `streamed` draws each item in the DataLoader workers from the split's
+            parsed-sample cache (`methods.data.StreamedFeatures`: the same tensors, with no
+            raster cache; the paper configs). Evaluation reads a feature cache either way.
     """
 
     # Whether the method classifies over a trajectory set (`SetMethodConfig`): a test holds it
@@ -212,6 +218,7 @@ class TrainConfig:
     map_only_epochs: Annotated[int, NON_NEGATIVE] = 0
     seed: Annotated[int, Bounds(0.0, MAX_SEED)] = 0
     workers: Annotated[int, NON_NEGATIVE] = 0
+    inputs: InputsMode = "cached"
 
     def __post_init__(self) -> None:
         if type(self) is TrainConfig:
@@ -417,6 +424,7 @@ PAPER_SETTINGS: Final[dict[str, Any]] = dict(
     momentum=0.9,
     weight_decay=5e-4,
     workers=4,
+    inputs="streamed",  # Argoverse train's raw raster cache would be ~99 GB
 )
 # The paper builds Argoverse sets from 60,000 training futures, nuScenes sets from all of them.
 PAPER_ARGOVERSE_SET_FUTURES: Final = 60_000

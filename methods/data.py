@@ -107,6 +107,11 @@ class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return int(self.indices.shape[0])
 
+    def subset(self, indices: NDArrayAny) -> CachedFeatures:
+        """The items at positions `indices` of this dataset, in that order (torch's `Subset`,
+        with the indices in one array rather than a list of ints a worker touches one by one)."""
+        return CachedFeatures(self.folder, self.indices[np.asarray(indices, dtype=np.int64)])
+
     @property
     def onroad_size(self) -> int | None:
         """K, the number of on-road labels an item has, or None when the cache has none."""
@@ -136,6 +141,10 @@ class StreamedFeatures(Dataset[dict[str, torch.Tensor]]):
         self.indices = np.arange(n) if indices is None else np.asarray(indices, dtype=np.int64)
         if len(self.indices) and not (self.indices.min() >= 0 and self.indices.max() < n):
             raise IndexError(f"StreamedFeatures: indices outside the split's {n} samples")
+
+    def subset(self, indices: NDArrayAny) -> StreamedFeatures:
+        """The items at positions `indices` of this dataset, in that order (see `CachedFeatures.subset`)."""
+        return StreamedFeatures(self.inputs, self.indices[np.asarray(indices, dtype=np.int64)])
 
     @property
     def onroad_size(self) -> int | None:

@@ -16,7 +16,7 @@ from typing import Any, Final
 import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DistributedSampler, Subset
+from torch.utils.data import DistributedSampler
 from tqdm import tqdm
 
 from bench.core.errors import DataFormatError, MissingDataError
@@ -24,7 +24,7 @@ from bench.core.validate import dumps_strict
 from bench.train_config import TrainConfig
 from bench.training.distributed import init_distributed, log_main, rank_device
 from bench.training.model import build_model, describe_model
-from bench.training.prepare import plan_run, prepare_run, train_indices
+from bench.training.prepare import plan_run, prepare_run, train_indices, training_datasets
 from bench.training.rundir import (
     CHECKPOINT_FORMAT,
     RunDir,
@@ -89,18 +89,17 @@ def train_run(
             log_main(f"resuming {run_dir} after epoch {start_epoch}", ddp)
         per_rank = config.batch_size // ddp.world
         phases = [("pretrain", e) for e in range(config.map_only_epochs)] + [("train", e) for e in range(config.epochs)]
-        datasets = {"train": CachedFeatures(run.features("train"))}
-        if config.map_only_epochs:
-            datasets["pretrain"] = CachedFeatures(run.features("train", "_maponly"))
-        if datasets["train"].cache.onroad is None and (config.offroad_lambda > 0 or config.map_only_epochs):
+        datasets = training_datasets(config, run_dir, plan, trajectory_set)
+        if datasets["train"].onroad_size is None and (config.offroad_lambda > 0 or config.map_only_epochs):
             raise MissingDataError("the off-road loss needs maps, and this dataset has none", dataset=config.dataset)
         for name, cached in datasets.items():
-            labels = cached.cache.onroad
-            if labels is not None and trajectory_set is not None and labels.shape[1] != trajectory_set.size:
+            labels = cached.onroad_size
+            if labels is not None and trajectory_set is not None and labels != trajectory_set.size:
+                where = cached.folder / "meta.json" if isinstance(cached, CachedFeatures) else None
                 raise DataFormatError(
-                    f"the {name} cache labels {labels.shape[1]} set trajectories, the run's set.npz "
+                    f"the {name} cache labels {labels} set trajectories, the run's set.npz "
                     f"has {trajectory_set.size}; delete the features folder to rebuild it",
-                    path=cached.cache.folder / "meta.json",
+                    path=where,
                 )
     kill_at = os.environ.get(KILL_ENV)
     for epoch in range(start_epoch, len(phases)):
@@ -108,7 +107,7 @@ def train_run(
         # map-only pretraining sees the whole split (it needs no futures); fine-tuning the fraction
         n_phase = len(datasets[phase])
         indices = np.arange(n_phase) if phase == "pretrain" else train_indices(n_phase, config)
-        data = Subset(datasets[phase], indices.tolist())
+        data = datasets[phase].subset(indices)  # numpy indices: no per-sample objects for workers to copy
         lr = config.lr * config.lr_decay**phase_epoch
         for group in optimizer.param_groups:
             group["lr"] = lr

@@ -1,6 +1,9 @@
 """Before a run trains: every check on the user's input (`plan_run`), then the run's
 config, trajectory set and feature caches (`prepare_run`).
 
+With `inputs: streamed` the train split gets no feature cache: `training_datasets` draws its
+items from the split's parsed-sample cache, which `prepare_run` writes.
+
 Everything a user can get wrong is checked before the folder is created or anything is
 cached: the --out location (never a dataroot, never a folder the suite did not mark as a
 run), the stored config and checkpoint of a resumed run, the datasets and whether the train
@@ -23,6 +26,7 @@ from bench.core.typing import NDArrayAny
 from bench.datasets import open_dataset
 from bench.inputs.feature_cache import build_feature_cache
 from bench.inputs.raster import Rasterizer, get_raster_config
+from bench.inputs.streamed import StreamedInputs
 from bench.inputs.trajsets import (
     TrajectorySet,
     build_trajectory_set,
@@ -32,6 +36,7 @@ from bench.inputs.trajsets import (
 from bench.train_config import SetMethodConfig, TrainConfig
 from bench.training.distributed import Distributed, log_status
 from bench.training.rundir import Checkpoint, RunDir, read_checkpoint, read_run_config, write_run_files
+from methods.data import CachedFeatures, StreamedFeatures
 from methods.trunk import build_backbone, seeded_module, trunk_config
 
 
@@ -202,7 +207,12 @@ def prepare_run(config: TrainConfig, run_dir: Path, plan: RunPlan, ddp: Distribu
                     ) from None
             save_trajectory_set(ts, run.trajectory_set)
         ts_opt = load_trajectory_set(run.trajectory_set, train.protocol) if head_cls.needs_set else None
+        if config.inputs == "streamed":  # the train items are drawn from its parsed-sample cache
+            log_status(f"reading {train.name}/{train.split} into its parsed-sample cache", ddp)
+            train.sample_cache_folder()
         for split, adapter in (("train", train), ("val", val)):
+            if split == "train" and config.inputs == "streamed":
+                continue
             for variant, draw_agents in (("", True), ("_maponly", False)):
                 if variant and (split == "val" or config.map_only_epochs == 0):
                     continue
@@ -225,3 +235,39 @@ def prepare_run(config: TrainConfig, run_dir: Path, plan: RunPlan, ddp: Distribu
     if head_cls.needs_set and ts_opt is None:  # ranks other than 0 read what rank 0 wrote
         ts_opt = load_trajectory_set(run.trajectory_set, train.protocol)
     return ts_opt
+
+
+def training_datasets(
+    config: TrainConfig, run_dir: Path, plan: RunPlan, trajectory_set: TrajectorySet | None
+) -> dict[str, CachedFeatures | StreamedFeatures]:
+    """The datasets of the run's training phases: `train`, and `pretrain` (map-only rasters)
+    when the config pretrains. `cached` inputs read the feature caches `prepare_run` built;
+    `streamed` inputs draw the same items from the train split's parsed-sample cache, with
+    off-road labels against `trajectory_set` where the split has maps. A streamed split's
+    first item is drawn here, so a split that cannot be drawn (no map files) fails before
+    training, naming the problem, rather than in a DataLoader worker."""
+    run = RunDir(run_dir)
+    if config.inputs == "cached":
+        datasets: dict[str, CachedFeatures | StreamedFeatures] = {"train": CachedFeatures(run.features("train"))}
+        if config.map_only_epochs:
+            datasets["pretrain"] = CachedFeatures(run.features("train", "_maponly"))
+        return datasets
+    train = plan.train
+    folder = train.sample_cache_folder()
+    has_map = plan.has_map["train"]
+
+    def inputs(draw_agents: bool) -> StreamedInputs:
+        return StreamedInputs(
+            folder,
+            get_raster_config(config.raster, draw_agents=draw_agents),
+            train.load_map,
+            future_steps=train.protocol.future_steps,
+            drivable=train.drivable_raster if has_map else None,
+            set_xy=trajectory_set.trajectories if trajectory_set is not None and has_map else None,
+        )
+
+    inputs(True).features(0)  # a probe, dropped with its canvases: each worker builds its own
+    datasets = {"train": StreamedFeatures(inputs(True))}
+    if config.map_only_epochs:
+        datasets["pretrain"] = StreamedFeatures(inputs(False))
+    return datasets
