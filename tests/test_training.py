@@ -115,3 +115,24 @@ def test_training_cli_errors(embedded_root, tmp_path):
         check=False,
     )
     assert bad.returncode == 2
+
+
+def test_streamed_inputs_train_the_cached_weights_and_resume(embedded_root, tmp_path):
+    """A run whose items are drawn on the fly in 2 DataLoader workers (map-only pretraining,
+    then training with the off-road loss) trains the very weights of the cached run, builds
+    no train feature cache, and resumes after a kill to the same weights."""
+    fields = dict(epochs=1, map_only_epochs=1, offroad_lambda=1.0, set_epsilon_m=3.0)
+    cached = config_file(tmp_path, "cached", **fields)
+    streamed = config_file(tmp_path, "streamed", inputs="streamed", workers=2, **fields)
+    a, b, killed = tmp_path / "a", tmp_path / "b", tmp_path / "killed"
+    cli(["train", "--config", str(cached), "--out", str(a)])
+    cli(["train", "--config", str(streamed), "--out", str(b)])
+    assert same_weights(final_weights(a), final_weights(b))
+    assert (a / "features" / "train").is_dir() and not (b / "features" / "train").exists()
+    assert json.loads((b / "config.json").read_text())["inputs"] == "streamed"
+    died = cli(
+        ["train", "--config", str(streamed), "--out", str(killed)], env={"TRAJSET_BENCH_KILL_AT": "1:2"}, check=False
+    )
+    assert died.returncode == -9 and torch.load(killed / "checkpoint.pt", weights_only=True)["epoch"] == 0
+    cli(["train", "--config", str(streamed), "--out", str(killed), "--resume"])
+    assert same_weights(final_weights(b), final_weights(killed))
