@@ -82,6 +82,17 @@ class StreamedInputs:
     def __len__(self) -> int:
         return len(self.samples)
 
+    def over(self, sample_cache: Path | str) -> StreamedInputs:
+        """The same inputs (raster, maps, set) over another parsed-sample cache."""
+        return StreamedInputs(
+            sample_cache,
+            self.raster_config,
+            self._load_map,
+            future_steps=self.future_steps,
+            drivable=self._drivable,
+            set_xy=self.set_xy,
+        )
+
     def sample(self, index: int) -> Sample:
         """The `index`-th sample of the split."""
         return self.samples[index]

@@ -200,7 +200,9 @@ def prepare_run(config: TrainConfig, run_dir: Path, plan: RunPlan, ddp: Distribu
             if ts is None:
                 log_status(f"building the trajectory set from {train.name}/{train.split} futures", ddp)
                 try:
-                    ts = build_trajectory_set(train, train.protocol, dataset=train.name, **config.set_build_options())
+                    ts = build_trajectory_set(
+                        train.samples(), train.protocol, dataset=train.name, **config.set_build_options()
+                    )
                 except ValueError as exc:  # e.g. more anchors asked for than there are futures
                     raise BenchError(
                         f"cannot build the trajectory set of config {config.name!r}: {exc}", dataset=train.name
