@@ -9,7 +9,10 @@ train_run` keeps working, and `torchrun -m bench train ...` runs through `bench.
   (`claimed_run_dir`), and a finished run's model (`load_trained`); it opens no dataset;
 - `model`: a config's head and trunk (`build_model`);
 - `prepare`: every check before the folder is touched (`plan_run`), then the config, set
-  and feature caches (`prepare_run`);
+  and feature caches (`prepare_run`), and the training phases' datasets, cached or
+  streamed (`training_datasets`);
+- `pipeline_check`: a config's input pipeline alone, timed and its memory measured
+  (`python -m bench.training.pipeline_check`);
 - `loop`: the epochs (`train_run`), checkpointed and resumable, DDP under torchrun;
 - `evaluate`: a run's cached split scored by `bench.scoring.Scorer` (`evaluate_run`).
 
@@ -24,7 +27,7 @@ from bench.training.distributed import Distributed, init_distributed
 from bench.training.evaluate import evaluate_run, predict_cache
 from bench.training.loop import KILL_ENV, train_run
 from bench.training.model import build_model, describe_model
-from bench.training.prepare import RunPlan, plan_run, prepare_run, train_indices
+from bench.training.prepare import RunPlan, plan_run, prepare_run, train_indices, training_datasets
 from bench.training.rundir import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_KEYS,
@@ -63,4 +66,5 @@ __all__ = [
     "read_training_log",
     "train_indices",
     "train_run",
+    "training_datasets",
 ]
