@@ -183,14 +183,4 @@ def make_loader(
         generator=generator,
         persistent_workers=False,
         drop_last=drop_last,
-        worker_init_fn=one_thread_per_worker if workers else None,
     )
-
-
-def one_thread_per_worker(worker_id: int) -> None:
-    """In a DataLoader worker: OpenCV on one thread, as torch already is there (each worker
-    is one of several processes drawing items; a thread pool in each oversubscribes the
-    cores). The values drawn do not depend on it."""
-    import cv2
-
-    cv2.setNumThreads(1)
