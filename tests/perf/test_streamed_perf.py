@@ -10,7 +10,7 @@ and their first map tiles are in it, as at an epoch's start.
 
 The memory group measures the pipeline's summed PSS and RSS (main process and workers) on
 a 2,000-sample and a 200,000-sample parsed-sample cache: the 300 embedded Argoverse 1.1
-samples (train and val) written over and over with new scene ids (the content does not
+samples (train and val, all labelled train) written over and over with new scene ids (the content does not
 change what the pipeline holds, the count and layout do).
 
 Run with `pytest tests/perf/test_streamed_perf.py --benchmark-enable`; everything here is
@@ -118,7 +118,7 @@ def _cycled_cache(adapter_samples, count: int, folder: Path) -> Path:
     writer = SampleCacheWriter(folder, "generated")
     for i in range(count):
         s = adapter_samples[i % len(adapter_samples)]
-        writer.add(dataclasses.replace(s, scene_id=f"{i // len(adapter_samples)}-{s.scene_id}"))
+        writer.add(dataclasses.replace(s, split="train", scene_id=f"{i // len(adapter_samples)}-{s.scene_id}"))
     writer.finish({})
     return folder
 
