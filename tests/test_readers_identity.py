@@ -1,0 +1,130 @@
+"""The Argoverse 2 (scenarios and sensor logs), nuScenes and ScenarioNet readers give, bit
+for bit, the Samples that the readers before issue 11's speed-ups gave.
+
+The reference is a SHA-256 over every field of every Sample of a split, in order (array
+dtype, shape, read-only flag and bytes; floats by `float.hex`; everything else by `repr`),
+and the split's neighbour-frame notes. The digests below were computed with the readers of
+main at 2cd2584 (before the speed-ups), on the embedded dataset (generator version 1, seed
+0) and on the real files in ../shared/data; map paths are taken relative to the dataroot. The samples are parsed from the files, never
+from the parsed-sample cache.
+
+A digest that no longer matches means a reader's Samples changed. When that is intended
+(a reader's rule changed, or the embedded generator did), print the new digests with
+`TRAJSET_PRINT_READER_DIGESTS=1 pytest tests/test_readers_identity.py -s` and update the
+table by hand, saying why in the commit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adapters.argoverse2 import Argoverse2Adapter
+from adapters.base import DatasetAdapter
+from adapters.nuscenes import NuScenesAdapter
+from adapters.scenarionet import ScenarioNetAdapter
+from adapters.synthetic import generate
+from bench.core.schema import MapRef
+from tests.conftest import SHARED_DATA
+
+GENERATOR_VERSION = 1  # the embedded generator the embedded digests were computed with
+
+# case -> (samples, digest), from main's readers at 2cd2584.
+DIGESTS: dict[str, tuple[int, str]] = {
+    "av2-embedded-train": (150, "955b0ea876ee89d9c86c9d73e15616a02d4843906dbd8ad6c8e3c41743b50e6f"),
+    "av2-embedded-val": (75, "00209747765894f083828e83a175d015ce0d7c580ae3e8ce1a227ac272af8fdd"),
+    "av2-real-scenario": (1, "1bc663ce75de42203f6b3c41fe7aca331d1a43ceaa096e2f68ee8505c593c705"),
+    "av2-real-sensor": (461, "b4ba695dfaf366072ccf854d889194e447b81052c1262a5b4fb6f22758ee3191"),
+    "nuscenes-embedded-mini_train": (491, "edc3bde733b6d25c612fc9d460d9520a8996b1a82144b5c74dada0592e643d36"),
+    "nuscenes-embedded-mini_val": (112, "e4f0f21907003fd96367eb04e1186b3bbda5e5b95639852635984d56fd330ddc"),
+    "scenarionet-real-all": (359, "64357daef87f216dd11def86903450e6d7620138e68fd24eeb95fa4d96e9f49d"),
+    "scenarionet-real-challenge": (356, "c9de3c0da7b1184e20556f089481bc83a4794b810e76ea9211c3370855b3f3a3"),
+}
+
+
+def samples_digest(adapter: DatasetAdapter) -> tuple[int, str]:
+    """(samples, SHA-256) over every Sample of the adapter's split, parsed from its files."""
+    h = hashlib.sha256()
+    n = 0
+    for scene_id in adapter.scene_ids():
+        for sample in adapter.iter_scene(scene_id):
+            n += 1
+            for f in dataclasses.fields(sample):
+                value = getattr(sample, f.name)
+                h.update(f.name.encode())
+                if isinstance(value, np.ndarray):
+                    h.update(f"{value.dtype.str}{value.shape}{value.flags.writeable}".encode())
+                    h.update(np.ascontiguousarray(value).tobytes())
+                elif isinstance(value, float):
+                    h.update(value.hex().encode())
+                elif isinstance(value, MapRef):  # paths relative to the dataroot, which moves
+                    relative = Path(value.path).relative_to(adapter.dataroot)
+                    h.update(repr(dataclasses.replace(value, path=str(relative))).encode())
+                else:
+                    h.update(repr(value).encode())
+    h.update(repr(sorted(adapter.neighbour_frame_notes().items())).encode())
+    return n, h.hexdigest()
+
+
+def _embedded(dataset: str) -> Path:
+    if generate.GENERATOR_VERSION != GENERATOR_VERSION:
+        pytest.fail(
+            f"the embedded generator is now version {generate.GENERATOR_VERSION}; the digests are for version "
+            f"{GENERATOR_VERSION}: recompute them (see the module docstring)"
+        )
+    return generate.ensure_embedded() / dataset
+
+
+def _real(relative: str) -> Path:
+    path = SHARED_DATA / relative
+    if not path.exists():
+        pytest.skip(f"real data not available at {path}")
+    return path
+
+
+CASES: dict[str, Callable[[], DatasetAdapter]] = {
+    "av2-embedded-train": lambda: Argoverse2Adapter(_embedded("argoverse2"), "train"),
+    "av2-embedded-val": lambda: Argoverse2Adapter(_embedded("argoverse2"), "val"),
+    "av2-real-scenario": lambda: Argoverse2Adapter(_real("av2/motion_forecasting")),
+    "av2-real-sensor": lambda: Argoverse2Adapter(_real("av2/sensor_logs")),
+    "nuscenes-embedded-mini_train": lambda: NuScenesAdapter(_embedded("nuscenes"), "mini_train"),
+    "nuscenes-embedded-mini_val": lambda: NuScenesAdapter(_embedded("nuscenes"), "mini_val"),
+    "scenarionet-real-all": lambda: ScenarioNetAdapter(_real("scenarionet/nuscenes-mini")),
+    "scenarionet-real-challenge": lambda: ScenarioNetAdapter(
+        _real("scenarionet/nuscenes-mini"), prediction_scenes=_real("nuscenes/prediction_scenes.json")
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_reader_gives_the_samples_main_gave(case, embedded_root):
+    got = samples_digest(CASES[case]())
+    if os.environ.get("TRAJSET_PRINT_READER_DIGESTS") == "1":
+        print(f'    "{case}": ({got[0]}, "{got[1]}"),')
+    assert got == DIGESTS[case], f"{case}: the reader's Samples differ from main's (see the module docstring)"
+
+
+def test_the_digest_sees_a_one_ulp_change(embedded_root, monkeypatch):
+    """The digest is not blind: one ulp in one neighbour coordinate of one sample changes it."""
+    adapter = CASES["av2-embedded-val"]()
+    original = adapter.iter_scene
+    nudged_one = []
+
+    def nudged(scene_id):
+        for sample in original(scene_id):
+            if not nudged_one and sample.neighbour_xy.size:
+                xy = sample.neighbour_xy.copy()
+                xy.flat[0] = np.nextafter(xy.flat[0], np.inf)
+                sample = dataclasses.replace(sample, neighbour_xy=xy)
+                nudged_one.append(scene_id)
+            yield sample
+
+    monkeypatch.setattr(adapter, "iter_scene", nudged)
+    assert samples_digest(adapter) != DIGESTS["av2-embedded-val"]
+    assert nudged_one
