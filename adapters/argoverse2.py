@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from adapters.base import DatasetAdapter
-from adapters.readers import ColumnKind, float_array, json_kind, read_columns, read_json
+from adapters.readers import ColumnKind, float_array, json_kind, read_columns, read_json, read_table
 from bench.core.errors import DataFormatError, MissingDataError, MissingMapError
 from bench.core.kinematics import MOVING_DISPLACEMENT_M, finite_difference_state
 from bench.core.protocols import ARGOVERSE2, AV2_SENSOR_AV1_WINDOW, Protocol
@@ -147,28 +147,29 @@ class Argoverse2Adapter(DatasetAdapter):
 
     # -- motion-forecasting scenarios -------------------------------------------------------
     def _scenario_sample(self, folder: Path) -> Sample:
-        """The focal track's sample of one scenario (parquet read by `read_columns`).
+        """The focal track's sample of one scenario (parquet read by `read_table`).
 
         Rows are named by their 0-based index in the table. A bad position, heading or
         velocity of the focal track or of a scored track is an error; a bad position or
         heading of any other track makes that timestep missing (counted).
         """
         path = folder / f"scenario_{folder.name}.parquet"
-        df = read_columns(path, SCENARIO_COLUMNS, dataset=self.name, what="scenario parquet")
-        if df.empty:
+        cols, codes, ids, kinds, focal_id = self._scenario_columns(path)
+        if not cols["timestep"].size:
             raise DataFormatError("scenario table has no rows", dataset=self.name, path=path)
         p = self.protocol
         h, t = p.history_steps, p.future_steps
         n_steps = h + t
-        focal_id = str(df["focal_track_id"].iloc[0])
-        codes, ids = pd.factorize(df["track_id"], sort=True)
-        step = df["timestep"].to_numpy(np.int64)
-        values = df[list(STATE_COLUMNS)].to_numpy(np.float64)
+        step = cols["timestep"]
+        values = np.column_stack([cols[c] for c in STATE_COLUMNS])
         inside = (step >= 0) & (step < n_steps)
-        scored = (df["track_id"] == focal_id).to_numpy() | df["object_category"].isin(SCORED_CATEGORIES).to_numpy()
-        labels = np.array([f"{i} (timestep {s})" for i, s in enumerate(step)], dtype=object)
+        focal_code = np.flatnonzero(ids == focal_id)
+        scored = (codes == focal_code[0] if focal_code.size else np.zeros(codes.shape, bool)) | np.isin(
+            cols["object_category"], SCORED_CATEGORIES
+        )
         first_bad = np.flatnonzero(scored & inside & bad_coordinate_rows(values))
         if first_bad.size:
+            labels = np.array([f"{i} (timestep {s})" for i, s in enumerate(step)], dtype=object)
             rows = scored & inside & (codes == codes[first_bad[0]])
             role = "focal" if ids[codes[first_bad[0]]] == focal_id else "scored"
             check_coordinates(
@@ -191,7 +192,6 @@ class Argoverse2Adapter(DatasetAdapter):
         heading[codes[good], step[good]] = values[good, 2]
         vel[codes[good], step[good]] = values[good, 3:5]
         valid[codes[good], step[good]] = True
-        kinds = df["object_type"].to_numpy()[np.unique(codes, return_index=True)[1]]
         where_focal = np.flatnonzero(ids == focal_id)
         if not where_focal.size:
             raise DataFormatError(f"focal track {focal_id!r} not among the tracks", dataset=self.name, path=path)
@@ -200,7 +200,7 @@ class Argoverse2Adapter(DatasetAdapter):
             raise DataFormatError("focal track is not observed at the present timestep", dataset=self.name, path=path)
         state = finite_difference_state(xy[f, :h], heading[f, :h], valid[f, :h], p.hz, p.stride_steps)
         others = [i for i in range(n) if i != f and valid[i, :h].any()]
-        start_ns, end_ns = (float(df[c].iloc[0]) for c in ("start_timestamp", "end_timestamp"))
+        start_ns, end_ns = (float(cols[c][0]) for c in ("start_timestamp", "end_timestamp"))
         check_coordinates(
             np.array([[start_ns, end_ns]]),
             what="scenario timestamps",
@@ -210,7 +210,7 @@ class Argoverse2Adapter(DatasetAdapter):
             path=path,
             limit=np.inf,
         )
-        num = int(df["num_timestamps"].iloc[0])
+        num = int(cols["num_timestamps"][0])
         # av2 interpolates the timestamps linearly from start to end over num_timestamps.
         present_ns = start_ns + (end_ns - start_ns) * (h - 1) / (num - 1) if num >= h and num > 1 else 0.0
         map_path = folder / f"log_map_archive_{folder.name}.json"
@@ -242,6 +242,41 @@ class Argoverse2Adapter(DatasetAdapter):
             neighbour_size_m=np.tile(DEFAULT_SIZE_M, (len(others), 1)),
             map_ref=MapRef("argoverse2", str(map_path), folder.name),
         )
+
+    def _scenario_columns(self, path: Path) -> tuple[dict[str, NDArrayAny], NDArrayAny, NDArrayAny, NDArrayAny, str]:
+        """The scenario table (`read_table`, checked): its numeric `SCENARIO_COLUMNS` as numpy
+        arrays, each row's track code, the sorted track ids the codes index, each track's
+        `object_type` (from its first row) and the focal track id (from the first row).
+
+        Strings stay in arrow (only one per track becomes a Python string); arrow sorts them
+        by code point, as pandas' `factorize(sort=True)` does. A table with dictionary-encoded
+        columns is read through `read_columns`, its tracks numbered in the order pandas gives
+        its categoricals, as before.
+        """
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        table = read_table(path, SCENARIO_COLUMNS, dataset=self.name, what="scenario parquet")
+        numeric = {c: kind for c, kind in SCENARIO_COLUMNS.items() if kind != "str"}
+        if not any(pa.types.is_dictionary(table.schema.field(c).type) for c in SCENARIO_COLUMNS):
+            cols = {
+                c: np.asarray(table.column(c).to_numpy(), dtype=np.int64 if kind == "int" else np.float64)
+                for c, kind in numeric.items()
+            }
+            track = table.column("track_id")
+            unique = pc.unique(track)
+            ids_arrow = pc.take(unique, pc.array_sort_indices(unique))
+            codes = np.asarray(pc.index_in(track, value_set=ids_arrow).to_numpy(), dtype=np.int64)
+            first = np.unique(codes, return_index=True)[1]
+            kinds = np.asarray(table.column("object_type").take(first).to_pylist(), dtype=object)
+            focal_id = str(table.column("focal_track_id")[0].as_py()) if table.num_rows else ""
+            return cols, codes, np.asarray(ids_arrow.to_pylist(), dtype=object), kinds, focal_id
+        df = table.to_pandas()
+        codes, ids = pd.factorize(df["track_id"], sort=True)
+        cols = {c: df[c].to_numpy(np.int64 if kind == "int" else np.float64) for c, kind in numeric.items()}
+        kinds = df["object_type"].to_numpy(object)[np.unique(codes, return_index=True)[1]]
+        focal_id = str(df["focal_track_id"].iloc[0]) if len(df) else ""
+        return cols, np.asarray(codes, dtype=np.int64), np.asarray(ids, dtype=object), kinds, focal_id
 
     # -- sensor-dataset logs ----------------------------------------------------------------
     def _ego_poses(self, log_dir: Path, times: NDArrayAny) -> tuple[NDArrayFloat, NDArrayFloat]:
@@ -321,6 +356,8 @@ class Argoverse2Adapter(DatasetAdapter):
         bad_cell[codes[bad], frame[bad]] = True
         row_of[codes, frame] = np.arange(len(ann))
         cats = ann["category"].to_numpy()[np.unique(codes, return_index=True)[1]]
+        names = np.array([str(t) for t in track_ids], dtype=object)  # once, not per sample
+        cat_names = np.array([str(c) for c in cats], dtype=object)
         medians = ann[good].groupby(codes[good])[["length_m", "width_m"]].median().reindex(range(n_tracks))
         sizes = np.where(np.isnan(medians.to_numpy(np.float64)), DEFAULT_SIZE_M, medians.to_numpy(np.float64))
         self.note_bad_neighbour_frames(log_dir.name, int(bad_cell.sum()))
@@ -376,8 +413,8 @@ class Argoverse2Adapter(DatasetAdapter):
                     speed_mps=state.speed_mps,
                     accel_mps2=state.accel_mps2,
                     yaw_rate_radps=state.yaw_rate_radps,
-                    neighbour_ids=tuple(str(track_ids[o]) for o in others),
-                    neighbour_categories=tuple(str(cats[o]) for o in others),
+                    neighbour_ids=tuple(names[others]),
+                    neighbour_categories=tuple(cat_names[others]),
                     neighbour_xy=xy[others, lo : present + 1],
                     neighbour_heading=head[others, lo : present + 1],
                     neighbour_valid=valid[others, lo : present + 1],

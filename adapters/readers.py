@@ -142,12 +142,12 @@ def _column_ok(dtype: Any, kind: ColumnKind) -> bool:
     return bool(pa.types.is_string(dtype) or pa.types.is_large_string(dtype))
 
 
-def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str, what: str) -> pd.DataFrame:
-    """The `columns` of the parquet or feather table `path`, each checked for presence and type.
+def read_table(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str, what: str) -> Any:
+    """The `columns` of the parquet or feather table `path` as a pyarrow Table, each checked
+    for presence and type, and `int`, `bool` and `str` columns for null entries.
 
-    `what` names the table in messages (`scenario parquet`). Integer columns read as `float`
-    come back as float64; null entries in an `int`, `bool` or `str` column are refused (they
-    have no value a reader could use).
+    Of a parquet file only the listed columns are read (it stores each column apart); a
+    feather table is read whole and the listed columns kept.
     """
     import pyarrow as pa
     import pyarrow.feather as feather
@@ -155,11 +155,19 @@ def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str,
 
     require_file(path, dataset=dataset, what=what)
     try:
-        table = pq.ParquetFile(path).read() if path.suffix == ".parquet" else feather.read_table(path)
+        if path.suffix == ".parquet":
+            parquet = pq.ParquetFile(path)
+            names = set(parquet.schema_arrow.names)  # built anew on every access
+            present = [c for c in columns if c in names]
+            table = parquet.read(columns=present, use_threads=False)
+        else:
+            table = feather.read_table(path, columns=None, use_threads=False)
+            present = [c for c in columns if c in table.column_names]
+            table = table.select(present)
     except (pa.ArrowException, OSError, ValueError) as exc:
         message = str(exc).replace(str(path), "the file").splitlines()[0] if str(exc) else type(exc).__name__
         raise DataFormatError(f"unreadable {what} ({message})", dataset=dataset, path=path) from None
-    missing = [c for c in columns if c not in table.column_names]
+    missing = [c for c in columns if c not in present]
     if missing:
         raise DataFormatError(
             f"{what} lacks column{'s' if len(missing) > 1 else ''} {', '.join(missing)}", dataset=dataset, path=path
@@ -172,6 +180,17 @@ def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str,
             raise DataFormatError(
                 f"{what} column {name} has {table.column(name).null_count} empty entries", dataset=dataset, path=path
             )
+    return table
+
+
+def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str, what: str) -> pd.DataFrame:
+    """The `columns` of the parquet or feather table `path`, each checked for presence and type.
+
+    `what` names the table in messages (`scenario parquet`). Integer columns read as `float`
+    come back as float64; null entries in an `int`, `bool` or `str` column are refused (they
+    have no value a reader could use).
+    """
+    table = read_table(path, columns, dataset=dataset, what=what)
     frame: pd.DataFrame = table.select(list(columns)).to_pandas()
     for name, want in columns.items():
         if want == "float":
