@@ -14,6 +14,7 @@ from the annotation quaternion; speed, acceleration and yaw rate are the devkit'
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any, Final
@@ -67,6 +68,28 @@ def _nan_to_zero(value: float) -> float:
 def _bad_annotations(values: NDArrayFloat) -> NDArrayAny:
     """(N,) annotations with a non-finite or out-of-range value, or a zero rotation quaternion."""
     return np.asarray(bad_coordinate_rows(values) | ~np.any(values[:, 2:6], axis=1))
+
+
+@dataclass(frozen=True)
+class _Neighbour:
+    """One neighbour's history up to an annotation (see `NuScenesAdapter._neighbour_block`)."""
+
+    instance: str
+    category: str
+    xy: NDArrayFloat
+    heading: NDArrayFloat
+    valid: NDArrayAny
+    size: NDArrayFloat
+    bad_tokens: tuple[str, ...]
+
+
+@dataclass
+class _SceneMemo:
+    """Per scene: each annotation's (9,) values and each annotation's neighbour history, by token."""
+
+    scene_id: str
+    values: dict[str, NDArrayFloat] = field(default_factory=dict)
+    neighbours: dict[str, _Neighbour] = field(default_factory=dict)
 
 
 class NuScenesAdapter(DatasetAdapter):
@@ -228,7 +251,7 @@ class NuScenesAdapter(DatasetAdapter):
         future = helper.get_future_for_agent(instance, sample_token, p.horizon_s, in_agent_frame=False, just_xy=False)[
             : p.future_steps
         ]
-        agent = self._values(records + future)
+        agent = self._values(records + future, self._scene_memo(scene_id))
         self._check_agent(instance, records + future, agent)
         xy, heading, valid, _ = self._pad(agent[: len(records)], p.history_steps)
         fut = np.zeros((p.future_steps, 2))
@@ -240,16 +263,16 @@ class NuScenesAdapter(DatasetAdapter):
         neighbours = []
         bad_by_scene: dict[str, set[str]] = self.__dict__.setdefault("_bad_tokens", {})
         bad_tokens = bad_by_scene.setdefault(scene_id, set())
+        memo = self._scene_memo(scene_id)
         for a in helper.get_annotations_for_sample(sample_token):
             if a["instance_token"] == instance:
                 continue
-            walked = self._walk_back(a, p.history_steps)
-            values = self._values(walked)
-            bad = _bad_annotations(values)
-            bad_tokens.update(r["token"] for r, b in zip(walked, bad, strict=True) if b)
-            n_xy, n_heading, n_valid, n_size = self._pad(values, p.history_steps, bad)
-            if n_valid.any():
-                neighbours.append((str(a["instance_token"]), n_xy, n_heading, n_valid, n_size))
+            block = memo.neighbours.get(a["token"])
+            if block is None:
+                block = memo.neighbours[a["token"]] = self._neighbour_block(a, p.history_steps, memo)
+            bad_tokens.update(block.bad_tokens)
+            if block.valid.any():
+                neighbours.append(block)
         self.note_bad_neighbour_frames(scene_id, len(bad_tokens))
         timestamp = helper.data.get("sample", sample_token)["timestamp"] * 1e-6
         map_name = helper.get_map_name_from_sample_token(sample_token)
@@ -280,16 +303,16 @@ class NuScenesAdapter(DatasetAdapter):
             speed_mps=_nan_to_zero(helper.get_velocity_for_agent(instance, sample_token)),
             accel_mps2=_nan_to_zero(helper.get_acceleration_for_agent(instance, sample_token)),
             yaw_rate_radps=_nan_to_zero(helper.get_heading_change_rate_for_agent(instance, sample_token)),
-            neighbour_ids=tuple(n[0] for n in neighbours),
-            neighbour_categories=tuple(self._category(n[0]) for n in neighbours),
-            neighbour_xy=np.stack([n[1] for n in neighbours]) if neighbours else np.zeros((0, h, 2)),
-            neighbour_heading=np.stack([n[2] for n in neighbours]) if neighbours else np.zeros((0, h)),
-            neighbour_valid=np.stack([n[3] for n in neighbours]) if neighbours else np.zeros((0, h), bool),
-            neighbour_size_m=np.stack([n[4] for n in neighbours]) if neighbours else np.zeros((0, 2)),
+            neighbour_ids=tuple(n.instance for n in neighbours),
+            neighbour_categories=tuple(n.category for n in neighbours),
+            neighbour_xy=np.stack([n.xy for n in neighbours]) if neighbours else np.zeros((0, h, 2)),
+            neighbour_heading=np.stack([n.heading for n in neighbours]) if neighbours else np.zeros((0, h)),
+            neighbour_valid=np.stack([n.valid for n in neighbours]) if neighbours else np.zeros((0, h), bool),
+            neighbour_size_m=np.stack([n.size for n in neighbours]) if neighbours else np.zeros((0, 2)),
             map_ref=MapRef("nuscenes", str(self.dataroot), map_name),
         )
 
-    @property
+    @cached_property
     def _annotation_file(self) -> Path:
         return self.dataroot / self.version / "sample_annotation.json"
 
@@ -297,23 +320,66 @@ class NuScenesAdapter(DatasetAdapter):
         """A record's row in sample_annotation.json: its index there and its token."""
         return f"{self.helper.data.getind('sample_annotation', record['token'])} (annotation {record['token']})"
 
-    def _values(self, records: list[dict[str, Any]]) -> NDArrayFloat:
+    def _scene_memo(self, scene_id: str) -> _SceneMemo:
+        """What this scene's samples share (annotation values, neighbour histories); one scene's
+        worth is kept, so memory does not grow with the split."""
+        memo: _SceneMemo | None = self.__dict__.get("_memo")
+        if memo is None or memo.scene_id != scene_id:
+            memo = self.__dict__["_memo"] = _SceneMemo(scene_id)
+        return memo
+
+    def _values(self, records: list[dict[str, Any]], memo: _SceneMemo | None = None) -> NDArrayFloat:
         """(N, 9) [x, y, qw, qx, qy, qz, length, width, height] of annotation records, metres.
 
-        A field of the wrong shape or not numeric is an error naming the record.
+        A field of the wrong shape or not numeric is an error naming the record. With `memo`,
+        each record is converted once per scene (an annotation is read by every sample whose
+        history or future holds it).
         """
         out = np.zeros((len(records), len(VALUE_COLUMNS)))
         for i, r in enumerate(records):
-            where: dict[str, Any] = {"dataset": self.name, "path": self._annotation_file}
-            row = f"row {self._row(r)}"
-            out[i, 0:2] = float_array(r["translation"], ((2, 3),), what=f"{row}: translation", **where)[:2]
-            out[i, 2:6] = float_array(r["rotation"], (4,), what=f"{row}: rotation", **where)
-            width, length, height = float_array(r["size"], (3,), what=f"{row}: size", **where)  # [w, l, h]
-            out[i, 6:9] = (length, width, height)
+            row = memo.values.get(r["token"]) if memo is not None else None
+            if row is None:
+                row = self._record_values(r)
+                if memo is not None:
+                    memo.values[r["token"]] = row
+            out[i] = row
         return out
+
+    def _record_values(self, r: dict[str, Any]) -> NDArrayFloat:
+        """(9,) values of one annotation record (see `_values`)."""
+        out = np.zeros(len(VALUE_COLUMNS))
+        where: dict[str, Any] = {"dataset": self.name, "path": self._annotation_file}
+        translation, rotation, size = r["translation"], r["rotation"], r["size"]
+        out[0:2] = float_array(translation, ((2, 3),), what=lambda: f"row {self._row(r)}: translation", **where)[:2]
+        out[2:6] = float_array(rotation, (4,), what=lambda: f"row {self._row(r)}: rotation", **where)
+        width, length, height = float_array(size, (3,), what=lambda: f"row {self._row(r)}: size", **where)  # [w, l, h]
+        out[6:9] = (length, width, height)
+        return out
+
+    def _neighbour_block(self, annotation: dict[str, Any], steps: int, memo: _SceneMemo) -> _Neighbour:
+        """The history of the instance of `annotation` up to it, as a neighbour sees it:
+        (steps, 2) positions, (steps,) yaw and valid, (2,) size; bad annotations are missing
+        frames, and their tokens are kept for the scene's count."""
+        walked = self._walk_back(annotation, steps)
+        values = self._values(walked, memo)
+        bad = _bad_annotations(values)
+        xy, heading, valid, size = self._pad(values, steps, bad)
+        instance = str(annotation["instance_token"])
+        return _Neighbour(
+            instance=instance,
+            category=self._category(instance) if valid.any() else "",
+            xy=xy,
+            heading=heading,
+            valid=valid,
+            size=size,
+            bad_tokens=tuple(r["token"] for r, b in zip(walked, bad, strict=True) if b),
+        )
 
     def _check_agent(self, instance: str, records: list[dict[str, Any]], values: NDArrayFloat) -> None:
         """The predicted instance's annotations are scored or conditioned on: none may be bad."""
+        zero = np.flatnonzero(~np.any(values[:, 2:6], axis=1))
+        if not zero.size and not bad_coordinate_rows(values).any():
+            return
         rows = [self._row(r) for r in records]
         check_coordinates(
             values,
@@ -323,7 +389,6 @@ class NuScenesAdapter(DatasetAdapter):
             dataset=self.name,
             path=self._annotation_file,
         )
-        zero = np.flatnonzero(~np.any(values[:, 2:6], axis=1))
         if zero.size:
             raise DataFormatError(
                 f"instance {instance}, row {rows[zero[0]]}: rotation is the zero quaternion",

@@ -19,7 +19,7 @@ missing frame.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Final, Literal
 
@@ -199,13 +199,30 @@ def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str,
 
 
 def float_array(
-    value: Any, shape: Sequence[int | None | tuple[int, ...]], *, what: str, dataset: str, path: Path
+    value: Any,
+    shape: Sequence[int | None | tuple[int, ...]],
+    *,
+    what: str | Callable[[], str],
+    dataset: str,
+    path: Path,
 ) -> NDArrayFloat:
     """`value` as a float64 array of `shape` (None = any length, a tuple = one of those lengths).
 
     Raises `DataFormatError` naming `what` when `value` is ragged, not numeric (strings,
-    booleans, None, objects) or of another shape.
+    booleans, None, objects) or of another shape. `what` may be a function that gives the
+    name, called only for an error (a reader that names rows by a lookup does it only then).
     """
+    if callable(what):
+        try:
+            return _float_array(value, shape, what="", dataset=dataset, path=path)
+        except DataFormatError:
+            return _float_array(value, shape, what=what(), dataset=dataset, path=path)
+    return _float_array(value, shape, what=what, dataset=dataset, path=path)
+
+
+def _float_array(
+    value: Any, shape: Sequence[int | None | tuple[int, ...]], *, what: str, dataset: str, path: Path
+) -> NDArrayFloat:
     try:
         arr = np.asarray(value)
     except ValueError:  # numpy refuses ragged nested lists

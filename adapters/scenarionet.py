@@ -250,13 +250,26 @@ class ScenarioNetAdapter(DatasetAdapter):
         eligible = [
             a for a, tr in tracks.items() if tr.kind == "VEHICLE" and a != sdc and (allowed is None or a in allowed)
         ]
-        # Positions and headings of the good keyframes (zero elsewhere, as for unobserved ones).
-        good = {o: np.where(tr.valid[:, None], tr.values[:, :3], 0.0) for o, tr in tracks.items()}
+        # Positions and headings of the good keyframes (zero elsewhere, as for unobserved ones),
+        # stacked over the tracks in their sorted order, so a window's neighbours are one slice.
+        order = list(tracks)
+        k = ts.size
+        good = (
+            np.stack([np.where(tr.valid[:, None], tr.values[:, :3], 0.0) for tr in tracks.values()])
+            if tracks
+            else np.zeros((0, k, 3))
+        )
+        valid_all = np.stack([tr.valid for tr in tracks.values()]) if tracks else np.zeros((0, k), bool)
+        sizes = np.stack([tr.size_m for tr in tracks.values()]) if tracks else np.zeros((0, 2))
+        categories = np.array([tr.category for tr in tracks.values()], dtype=object)
+        names = np.array(order, dtype=object)
+        index = {o: i for i, o in enumerate(order)}
         for present in range(h - 1, ts.size - t):
             lo, hi = present - h + 1, present + t + 1
+            seen = np.flatnonzero(valid_all[:, lo : present + 1].any(1))
             for aid in eligible:
                 tr = tracks[aid]
-                xy, valid = good[aid][:, :2], tr.valid
+                xy, valid = good[index[aid]][:, :2], tr.valid
                 moving = bool(
                     valid[lo] and valid[hi - 1] and np.linalg.norm(xy[hi - 1] - xy[lo]) >= MOVING_DISPLACEMENT_M
                 )
@@ -266,11 +279,11 @@ class ScenarioNetAdapter(DatasetAdapter):
                 if not moving:
                     continue
                 hist = xy[lo : present + 1]
-                heading = good[aid][lo : present + 1, 2]
+                heading = good[index[aid]][lo : present + 1, 2]
                 state = finite_difference_state(hist, heading, valid[lo : present + 1], p.hz, p.stride_steps)
                 vel = np.zeros_like(hist)
                 vel[1:] = np.diff(hist, axis=0) * p.hz
-                others = [o for o in tracks if o != aid and tracks[o].valid[lo : present + 1].any()]
+                others = seen[seen != index[aid]]
                 yield Sample(
                     dataset=self.name,
                     split=self.split,
@@ -291,18 +304,12 @@ class ScenarioNetAdapter(DatasetAdapter):
                     speed_mps=state.speed_mps,
                     accel_mps2=state.accel_mps2,
                     yaw_rate_radps=state.yaw_rate_radps,
-                    neighbour_ids=tuple(others),
-                    neighbour_categories=tuple(tracks[o].category for o in others),
-                    neighbour_xy=np.stack([good[o][lo : present + 1, :2] for o in others])
-                    if others
-                    else np.zeros((0, h, 2)),
-                    neighbour_heading=np.stack([good[o][lo : present + 1, 2] for o in others])
-                    if others
-                    else np.zeros((0, h)),
-                    neighbour_valid=np.stack([tracks[o].valid[lo : present + 1] for o in others])
-                    if others
-                    else np.zeros((0, h), bool),
-                    neighbour_size_m=np.stack([tracks[o].size_m for o in others]) if others else np.zeros((0, 2)),
+                    neighbour_ids=tuple(names[others]),
+                    neighbour_categories=tuple(categories[others]),
+                    neighbour_xy=good[others, lo : present + 1, :2],
+                    neighbour_heading=good[others, lo : present + 1, 2],
+                    neighbour_valid=valid_all[others, lo : present + 1],
+                    neighbour_size_m=sizes[others],
                     map_ref=map_ref,
                 )
 
