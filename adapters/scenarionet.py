@@ -264,26 +264,35 @@ class ScenarioNetAdapter(DatasetAdapter):
         categories = np.array([tr.category for tr in tracks.values()], dtype=object)
         names = np.array(order, dtype=object)
         index = {o: i for i, o in enumerate(order)}
+        bad_all = np.stack([tr.bad for tr in tracks.values()]) if tracks else np.zeros((0, k), bool)
+        cand = np.array([index[a] for a in eligible], dtype=np.int64)
         for present in range(h - 1, ts.size - t):
             lo, hi = present - h + 1, present + t + 1
             seen = np.flatnonzero(valid_all[:, lo : present + 1].any(1))
-            for aid in eligible:
+            # Per eligible vehicle, in order: observed on the whole window (a candidate sample),
+            # or kept out of it only by bad keyframes (`_refuse_if_scored` decides); any other
+            # is neither predicted nor checked, as one by one.
+            full = valid_all[cand, lo:hi].all(1)
+            window_bad = bad_all[cand, lo:hi]
+            suspect = ~full & (valid_all[cand, lo:hi] | window_bad).all(1) & window_bad.any(1)
+            for j in np.flatnonzero(full | suspect):
+                aid = eligible[j]
                 tr = tracks[aid]
-                xy, valid = good[index[aid]][:, :2], tr.valid
+                xy, valid = good[cand[j]][:, :2], tr.valid
                 moving = bool(
                     valid[lo] and valid[hi - 1] and np.linalg.norm(xy[hi - 1] - xy[lo]) >= MOVING_DISPLACEMENT_M
                 )
-                if not valid[lo:hi].all():
+                if not full[j]:
                     self._refuse_if_scored(aid, tr, lo, hi, moving, path)
                     continue
                 if not moving:
                     continue
                 hist = xy[lo : present + 1]
-                heading = good[index[aid]][lo : present + 1, 2]
+                heading = good[cand[j]][lo : present + 1, 2]
                 state = finite_difference_state(hist, heading, valid[lo : present + 1], p.hz, p.stride_steps)
                 vel = np.zeros_like(hist)
                 vel[1:] = np.diff(hist, axis=0) * p.hz
-                others = seen[seen != index[aid]]
+                others = seen[seen != cand[j]]
                 yield Sample(
                     dataset=self.name,
                     split=self.split,
