@@ -161,7 +161,10 @@ def read_table(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str, w
             present = [c for c in columns if c in names]
             table = parquet.read(columns=present, use_threads=False)
         else:
-            table = feather.read_table(path, columns=None, use_threads=False)
+            # As before: read with arrow's threads. Read on one thread, the sensor-log headings
+            # (stacked rotation products) came out one ulp apart from run to run once torch
+            # was loaded, so the buffers' provenance reaches the bits there.
+            table = feather.read_table(path)
             present = [c for c in columns if c in table.column_names]
             table = table.select(present)
     except (pa.ArrowException, OSError, ValueError) as exc:
