@@ -87,7 +87,7 @@ class _Neighbour:
 class _SceneMemo:
     """Per scene: each annotation's (9,) values and each annotation's neighbour history, by token."""
 
-    scene_id: str
+    scene_token: str
     values: dict[str, NDArrayFloat] = field(default_factory=dict)
     neighbours: dict[str, _Neighbour] = field(default_factory=dict)
 
@@ -251,7 +251,9 @@ class NuScenesAdapter(DatasetAdapter):
         future = helper.get_future_for_agent(instance, sample_token, p.horizon_s, in_agent_frame=False, just_xy=False)[
             : p.future_steps
         ]
-        agent = self._values(records + future, self._scene_memo(scene_id))
+        sample_record = helper.data.get("sample", sample_token)
+        memo = self._scene_memo(str(sample_record["scene_token"]))
+        agent = self._values(records + future, memo)
         self._check_agent(instance, records + future, agent)
         xy, heading, valid, _ = self._pad(agent[: len(records)], p.history_steps)
         fut = np.zeros((p.future_steps, 2))
@@ -263,7 +265,6 @@ class NuScenesAdapter(DatasetAdapter):
         neighbours = []
         bad_by_scene: dict[str, set[str]] = self.__dict__.setdefault("_bad_tokens", {})
         bad_tokens = bad_by_scene.setdefault(scene_id, set())
-        memo = self._scene_memo(scene_id)
         for a in helper.get_annotations_for_sample(sample_token):
             if a["instance_token"] == instance:
                 continue
@@ -274,7 +275,7 @@ class NuScenesAdapter(DatasetAdapter):
             if block.valid.any():
                 neighbours.append(block)
         self.note_bad_neighbour_frames(scene_id, len(bad_tokens))
-        timestamp = helper.data.get("sample", sample_token)["timestamp"] * 1e-6
+        timestamp = sample_record["timestamp"] * 1e-6
         map_name = helper.get_map_name_from_sample_token(sample_token)
         if map_name not in MAP_NAMES:
             raise DataFormatError(
@@ -320,12 +321,13 @@ class NuScenesAdapter(DatasetAdapter):
         """A record's row in sample_annotation.json: its index there and its token."""
         return f"{self.helper.data.getind('sample_annotation', record['token'])} (annotation {record['token']})"
 
-    def _scene_memo(self, scene_id: str) -> _SceneMemo:
-        """What this scene's samples share (annotation values, neighbour histories); one scene's
-        worth is kept, so memory does not grow with the split."""
+    def _scene_memo(self, scene_token: str) -> _SceneMemo:
+        """What the samples of the scene `scene_token` (sample.json's `scene_token`) share:
+        annotation values and neighbour histories. One scene's worth is kept, so memory does
+        not grow with the split, however the samples are asked for."""
         memo: _SceneMemo | None = self.__dict__.get("_memo")
-        if memo is None or memo.scene_id != scene_id:
-            memo = self.__dict__["_memo"] = _SceneMemo(scene_id)
+        if memo is None or memo.scene_token != scene_token:
+            memo = self.__dict__["_memo"] = _SceneMemo(scene_token)
         return memo
 
     def _values(self, records: list[dict[str, Any]], memo: _SceneMemo | None = None) -> NDArrayFloat:

@@ -128,3 +128,16 @@ def test_the_digest_sees_a_one_ulp_change(embedded_root, monkeypatch):
     monkeypatch.setattr(adapter, "iter_scene", nudged)
     assert samples_digest(adapter) != DIGESTS["av2-embedded-val"]
     assert nudged_one
+
+
+def test_the_nuscenes_reader_keeps_one_scene_of_conversions(embedded_root):
+    """The per-scene conversions are dropped at the next scene: memory does not grow with the split."""
+    adapter = CASES["nuscenes-embedded-mini_val"]()
+    scenes = adapter.scene_ids()
+    assert len(scenes) > 1
+    for scene_id in scenes:
+        list(adapter.iter_scene(scene_id))
+        memo = adapter.__dict__["_memo"]
+        scene_tokens = {adapter.helper.data.get("sample_annotation", t)["sample_token"] for t in memo.values}
+        assert {adapter.helper.data.get("sample", t)["scene_token"] for t in scene_tokens} == {memo.scene_token}
+        assert adapter.helper.data.get("scene", memo.scene_token)["name"] == scene_id
