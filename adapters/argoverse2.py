@@ -76,6 +76,20 @@ POSE_COLUMNS: Final[dict[str, ColumnKind]] = {"timestamp_ns": "int", **dict.from
 IDENTITY_QUATERNION: Final = np.array([1.0, 0.0, 0.0, 0.0])
 
 
+def city_yaw(ego_r: NDArrayFloat, obj_r: NDArrayFloat) -> NDArrayFloat:
+    """(N,) yaw in the city frame, radians, of (N, 3, 3) object rotations `obj_r` in the ego
+    frame under (N, 3, 3) ego-to-city rotations `ego_r`: the heading of the first column of
+    `ego_r @ obj_r`.
+
+    The two entries are summed elementwise in a fixed order. A BLAS matmul of the stacked
+    3 x 3 matrices gave last-bit differences from run to run, with the state of the BLAS
+    threads (after a large multithreaded product, for example).
+    """
+    c0 = ego_r[:, 0, 0] * obj_r[:, 0, 0] + ego_r[:, 0, 1] * obj_r[:, 1, 0] + ego_r[:, 0, 2] * obj_r[:, 2, 0]
+    c1 = ego_r[:, 1, 0] * obj_r[:, 0, 0] + ego_r[:, 1, 1] * obj_r[:, 1, 0] + ego_r[:, 1, 2] * obj_r[:, 2, 0]
+    return np.asarray(np.arctan2(c1, c0))
+
+
 def _is_scenario_dir(d: Path) -> bool:
     return (d / f"scenario_{d.name}.parquet").is_file()
 
@@ -338,8 +352,7 @@ class Argoverse2Adapter(DatasetAdapter):
         quat = np.where(bad[:, None], IDENTITY_QUATERNION, values[:, :4])
         obj_t = np.where(bad[:, None], 0.0, values[:, 4:7])
         city_xyz = np.einsum("nij,nj->ni", ego_r[frame], obj_t) + ego_t[frame]
-        city_r = ego_r[frame] @ quat_to_mat(quat)
-        yaw = np.arctan2(city_r[:, 1, 0], city_r[:, 0, 0])
+        yaw = city_yaw(ego_r[frame], quat_to_mat(quat))
 
         n_frames = times.size
         codes, track_ids = pd.factorize(ann["track_uuid"], sort=True)
