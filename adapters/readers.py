@@ -161,9 +161,7 @@ def read_table(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str, w
             present = [c for c in columns if c in names]
             table = parquet.read(columns=present, use_threads=False)
         else:
-            # As before: read with arrow's threads. Read on one thread, the sensor-log headings
-            # (stacked rotation products) came out one ulp apart from run to run once torch
-            # was loaded, so the buffers' provenance reaches the bits there.
+            # Read whole, as before (a feather's schema comes with its table here).
             table = feather.read_table(path)
             present = [c for c in columns if c in table.column_names]
             table = table.select(present)
