@@ -19,7 +19,7 @@ missing frame.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Final, Literal
 
@@ -142,12 +142,12 @@ def _column_ok(dtype: Any, kind: ColumnKind) -> bool:
     return bool(pa.types.is_string(dtype) or pa.types.is_large_string(dtype))
 
 
-def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str, what: str) -> pd.DataFrame:
-    """The `columns` of the parquet or feather table `path`, each checked for presence and type.
+def read_table(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str, what: str) -> Any:
+    """The `columns` of the parquet or feather table `path` as a pyarrow Table, each checked
+    for presence and type, and `int`, `bool` and `str` columns for null entries.
 
-    `what` names the table in messages (`scenario parquet`). Integer columns read as `float`
-    come back as float64; null entries in an `int`, `bool` or `str` column are refused (they
-    have no value a reader could use).
+    Of a parquet file only the listed columns are read (it stores each column apart); a
+    feather table is read whole and the listed columns kept.
     """
     import pyarrow as pa
     import pyarrow.feather as feather
@@ -155,11 +155,20 @@ def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str,
 
     require_file(path, dataset=dataset, what=what)
     try:
-        table = pq.ParquetFile(path).read() if path.suffix == ".parquet" else feather.read_table(path)
+        if path.suffix == ".parquet":
+            parquet = pq.ParquetFile(path)
+            names = set(parquet.schema_arrow.names)  # built anew on every access
+            present = [c for c in columns if c in names]
+            table = parquet.read(columns=present, use_threads=False)
+        else:
+            # Read whole, as before (a feather's schema comes with its table here).
+            table = feather.read_table(path)
+            present = [c for c in columns if c in table.column_names]
+            table = table.select(present)
     except (pa.ArrowException, OSError, ValueError) as exc:
         message = str(exc).replace(str(path), "the file").splitlines()[0] if str(exc) else type(exc).__name__
         raise DataFormatError(f"unreadable {what} ({message})", dataset=dataset, path=path) from None
-    missing = [c for c in columns if c not in table.column_names]
+    missing = [c for c in columns if c not in present]
     if missing:
         raise DataFormatError(
             f"{what} lacks column{'s' if len(missing) > 1 else ''} {', '.join(missing)}", dataset=dataset, path=path
@@ -172,6 +181,17 @@ def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str,
             raise DataFormatError(
                 f"{what} column {name} has {table.column(name).null_count} empty entries", dataset=dataset, path=path
             )
+    return table
+
+
+def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str, what: str) -> pd.DataFrame:
+    """The `columns` of the parquet or feather table `path`, each checked for presence and type.
+
+    `what` names the table in messages (`scenario parquet`). Integer columns read as `float`
+    come back as float64; null entries in an `int`, `bool` or `str` column are refused (they
+    have no value a reader could use).
+    """
+    table = read_table(path, columns, dataset=dataset, what=what)
     frame: pd.DataFrame = table.select(list(columns)).to_pandas()
     for name, want in columns.items():
         if want == "float":
@@ -180,13 +200,30 @@ def read_columns(path: Path, columns: Mapping[str, ColumnKind], *, dataset: str,
 
 
 def float_array(
-    value: Any, shape: Sequence[int | None | tuple[int, ...]], *, what: str, dataset: str, path: Path
+    value: Any,
+    shape: Sequence[int | None | tuple[int, ...]],
+    *,
+    what: str | Callable[[], str],
+    dataset: str,
+    path: Path,
 ) -> NDArrayFloat:
     """`value` as a float64 array of `shape` (None = any length, a tuple = one of those lengths).
 
     Raises `DataFormatError` naming `what` when `value` is ragged, not numeric (strings,
-    booleans, None, objects) or of another shape.
+    booleans, None, objects) or of another shape. `what` may be a function that gives the
+    name, called only for an error (a reader that names rows by a lookup does it only then).
     """
+    if callable(what):
+        try:
+            return _float_array(value, shape, what="", dataset=dataset, path=path)
+        except DataFormatError:
+            return _float_array(value, shape, what=what(), dataset=dataset, path=path)
+    return _float_array(value, shape, what=what, dataset=dataset, path=path)
+
+
+def _float_array(
+    value: Any, shape: Sequence[int | None | tuple[int, ...]], *, what: str, dataset: str, path: Path
+) -> NDArrayFloat:
     try:
         arr = np.asarray(value)
     except ValueError:  # numpy refuses ragged nested lists

@@ -250,27 +250,49 @@ class ScenarioNetAdapter(DatasetAdapter):
         eligible = [
             a for a, tr in tracks.items() if tr.kind == "VEHICLE" and a != sdc and (allowed is None or a in allowed)
         ]
-        # Positions and headings of the good keyframes (zero elsewhere, as for unobserved ones).
-        good = {o: np.where(tr.valid[:, None], tr.values[:, :3], 0.0) for o, tr in tracks.items()}
+        # Positions and headings of the good keyframes (zero elsewhere, as for unobserved ones),
+        # stacked over the tracks in their sorted order, so a window's neighbours are one slice.
+        order = list(tracks)
+        k = ts.size
+        good = (
+            np.stack([np.where(tr.valid[:, None], tr.values[:, :3], 0.0) for tr in tracks.values()])
+            if tracks
+            else np.zeros((0, k, 3))
+        )
+        valid_all = np.stack([tr.valid for tr in tracks.values()]) if tracks else np.zeros((0, k), bool)
+        sizes = np.stack([tr.size_m for tr in tracks.values()]) if tracks else np.zeros((0, 2))
+        categories = np.array([tr.category for tr in tracks.values()], dtype=object)
+        names = np.array(order, dtype=object)
+        index = {o: i for i, o in enumerate(order)}
+        bad_all = np.stack([tr.bad for tr in tracks.values()]) if tracks else np.zeros((0, k), bool)
+        cand = np.array([index[a] for a in eligible], dtype=np.int64)
         for present in range(h - 1, ts.size - t):
             lo, hi = present - h + 1, present + t + 1
-            for aid in eligible:
+            seen = np.flatnonzero(valid_all[:, lo : present + 1].any(1))
+            # Per eligible vehicle, in order: observed on the whole window (a candidate sample),
+            # or kept out of it only by bad keyframes (`_refuse_if_scored` decides); any other
+            # is neither predicted nor checked, as one by one.
+            full = valid_all[cand, lo:hi].all(1)
+            window_bad = bad_all[cand, lo:hi]
+            suspect = ~full & (valid_all[cand, lo:hi] | window_bad).all(1) & window_bad.any(1)
+            for j in np.flatnonzero(full | suspect):
+                aid = eligible[j]
                 tr = tracks[aid]
-                xy, valid = good[aid][:, :2], tr.valid
+                xy, valid = good[cand[j]][:, :2], tr.valid
                 moving = bool(
                     valid[lo] and valid[hi - 1] and np.linalg.norm(xy[hi - 1] - xy[lo]) >= MOVING_DISPLACEMENT_M
                 )
-                if not valid[lo:hi].all():
+                if not full[j]:
                     self._refuse_if_scored(aid, tr, lo, hi, moving, path)
                     continue
                 if not moving:
                     continue
                 hist = xy[lo : present + 1]
-                heading = good[aid][lo : present + 1, 2]
+                heading = good[cand[j]][lo : present + 1, 2]
                 state = finite_difference_state(hist, heading, valid[lo : present + 1], p.hz, p.stride_steps)
                 vel = np.zeros_like(hist)
                 vel[1:] = np.diff(hist, axis=0) * p.hz
-                others = [o for o in tracks if o != aid and tracks[o].valid[lo : present + 1].any()]
+                others = seen[seen != cand[j]]
                 yield Sample(
                     dataset=self.name,
                     split=self.split,
@@ -291,18 +313,12 @@ class ScenarioNetAdapter(DatasetAdapter):
                     speed_mps=state.speed_mps,
                     accel_mps2=state.accel_mps2,
                     yaw_rate_radps=state.yaw_rate_radps,
-                    neighbour_ids=tuple(others),
-                    neighbour_categories=tuple(tracks[o].category for o in others),
-                    neighbour_xy=np.stack([good[o][lo : present + 1, :2] for o in others])
-                    if others
-                    else np.zeros((0, h, 2)),
-                    neighbour_heading=np.stack([good[o][lo : present + 1, 2] for o in others])
-                    if others
-                    else np.zeros((0, h)),
-                    neighbour_valid=np.stack([tracks[o].valid[lo : present + 1] for o in others])
-                    if others
-                    else np.zeros((0, h), bool),
-                    neighbour_size_m=np.stack([tracks[o].size_m for o in others]) if others else np.zeros((0, 2)),
+                    neighbour_ids=tuple(names[others]),
+                    neighbour_categories=tuple(categories[others]),
+                    neighbour_xy=good[others, lo : present + 1, :2],
+                    neighbour_heading=good[others, lo : present + 1, 2],
+                    neighbour_valid=valid_all[others, lo : present + 1],
+                    neighbour_size_m=sizes[others],
                     map_ref=map_ref,
                 )
 
