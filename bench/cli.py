@@ -161,11 +161,32 @@ def _open_adapter(args: argparse.Namespace, split: str | None = None) -> Any:
 
 def cmd_data_generate(args: argparse.Namespace) -> int:
     """`data generate`: write the embedded dataset into `--out` (a folder the suite owns) and
-    print its manifest."""
-    from adapters.synthetic.generate import generate
-
+    print its manifest; with `--dataset argoverse1 --train N --val M`, a generated Argoverse
+    1.1 tree of that size instead (`adapters.synthetic.argoverse1_scale`)."""
     check_output_dir(args.out, "embedded_dataset")
-    manifest = generate(args.out, seed=args.seed)
+    sized = args.train is not None or args.val is not None
+    if args.dataset is None:
+        if sized or args.workers != 1:
+            raise BenchError("--train, --val and --workers apply to a sized tree: add --dataset argoverse1")
+        from adapters.synthetic.generate import generate
+
+        manifest = generate(args.out, seed=args.seed)
+    else:
+        if not sized:
+            raise BenchError("--dataset argoverse1 writes a sized tree: give --train and/or --val (sequences)")
+        from adapters.synthetic.argoverse1_scale import generate_argoverse1
+
+        manifest = generate_argoverse1(
+            args.out,
+            train=args.train or 0,
+            val=args.val or 0,
+            seed=args.seed,
+            workers=args.workers,
+            progress=sys.stderr.isatty(),
+        )
+        if not args.json:
+            print(f"wrote a generated Argoverse 1.1 tree to {args.out}: {manifest}")
+            return 0
     print(dumps_strict(manifest, indent=2) if args.json else f"wrote the embedded dataset to {args.out}: {manifest}")
     return 0
 
@@ -665,6 +686,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="output folder: new, empty, or one written by `data generate` before (replaced atomically)",
     )
     gen.add_argument("--seed", type=SEED, default=0, help="generator seed (default 0)")
+    gen.add_argument(
+        "--dataset",
+        choices=["argoverse1"],
+        default=None,
+        help="write only this dataset, at the size --train / --val give (default: the whole embedded dataset)",
+    )
+    gen.add_argument("--train", type=_int_at_least(0), default=None, help="with --dataset: train sequences")
+    gen.add_argument("--val", type=_int_at_least(0), default=None, help="with --dataset: val sequences")
+    gen.add_argument(
+        "--workers",
+        type=_int_at_least(1),
+        default=1,
+        help="with --dataset: processes simulating and writing episodes (the same bytes for any number; default 1)",
+    )
     gen.add_argument("--json", action="store_true", help="print the manifest as JSON")
     gen.set_defaults(func=cmd_data_generate)
     summ = data_sub.add_parser("summary", help="count scenes, samples and agents of a split")
