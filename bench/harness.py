@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -40,11 +40,40 @@ def batched(samples: Iterator[Sample], size: int) -> Iterator[list[Sample]]:
         yield batch
 
 
-def progress_bar(iterable: Any, total: int | None, desc: str, enabled: bool) -> Any:
-    """`iterable` with a tqdm progress bar on stderr when `enabled`."""
+def progress_bar(batches: Iterable[Sequence[Sample]], total: int | None, desc: str, enabled: bool) -> Iterator[Any]:
+    """`batches` (lists of samples), counted in samples by a tqdm progress bar on stderr when
+    `enabled` (`total`: the samples expected, None when unknown)."""
     from tqdm import tqdm
 
-    return tqdm(iterable, total=total, desc=desc, unit="batch", disable=not enabled, file=sys.stderr, leave=False)
+    with tqdm(total=total, desc=desc, unit="sample", disable=not enabled, file=sys.stderr, leave=False) as bar:
+        for batch in batches:
+            yield batch
+            bar.update(len(batch))
+
+
+class SplitRasters:
+    """What `Scorer` needs of the split's adapter for DAC (`name`, `dataroot` and
+    `drivable_raster`), with the drivable rasters of the last `keep` maps held here: the
+    scorer asks for one raster per sample, and an adapter's own lookup (a path parse and a
+    cached map load) cost 30 us each, 1.2 s of a 40,000-sample eval. Bounded, as the
+    adapters' own caches, because a split of Argoverse 2 scenarios has a map per sample."""
+
+    def __init__(self, adapter: Any, keep: int = 4) -> None:
+        """Serve `adapter`'s rasters, holding the last `keep` of them."""
+        self.adapter = adapter
+        self.name = adapter.name
+        self.dataroot = adapter.dataroot
+        self.keep = keep
+        self._rasters: dict[Any, Any] = {}
+
+    def drivable_raster(self, ref: Any) -> Any:
+        """`adapter.drivable_raster(ref)`, from the last few maps asked for when it is one of them."""
+        raster = self._rasters.get(ref)
+        if raster is None:
+            if len(self._rasters) >= self.keep:
+                self._rasters.pop(next(iter(self._rasters)))
+            raster = self._rasters[ref] = self.adapter.drivable_raster(ref)
+        return raster
 
 
 def _read_notes(adapter: Any) -> dict[str, Any]:
@@ -135,7 +164,7 @@ def evaluate_method(
     """
     start = time.perf_counter()
     method = make_method(adapter, method_name, seed=seed, options=method_options)
-    scorer = Scorer(flavour=flavour, ks=ks, dac=dac, drivable=adapter)
+    scorer = Scorer(flavour=flavour, ks=ks, dac=dac, drivable=SplitRasters(adapter))
     for batch in progress_bar(
         batched(adapter.samples(workers), BATCH_SIZE), None, f"{adapter.name}/{method_name}", progress
     ):
@@ -381,7 +410,7 @@ def evaluate_submission(
             dataset="nuscenes",
             path=path,
         )
-    scorer = Scorer(flavour=flavour, ks=ks, dac=dac, drivable=adapter)
+    scorer = Scorer(flavour=flavour, ks=ks, dac=dac, drivable=SplitRasters(adapter))
     for batch in progress_bar(batched(adapter.samples(workers), BATCH_SIZE), None, "submission", progress):
         k_max = max(preds[s.key][0].shape[0] for s in batch)
         traj = np.zeros((len(batch), k_max, adapter.protocol.future_steps, 2))
