@@ -8,11 +8,15 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from bench.core.drivable import DrivableRaster, rasterize_drivable
 from bench.core.errors import BenchError, MissingDataError, UnknownNameError
 from bench.core.protocols import Protocol
 from bench.core.schema import MapGeometry, MapRef, Sample
+from bench.core.typing import NDArrayAny, NDArrayInt
 
 MAX_CACHED_RASTERS = 4
 
@@ -219,26 +223,44 @@ class DatasetAdapter(abc.ABC):
             writer.finish(self.neighbour_frame_notes())
 
     def _parse(self, workers: int) -> Iterator[Sample]:
-        """The split's samples from its files, in one process or a pool of `workers`."""
+        """The split's samples from its files, in one process or a pool of `workers`.
+
+        The pool reads tasks of `POOL_CHUNK_SCENES` consecutive scenes, at most
+        `POOL_TASKS_IN_FLIGHT` per worker ahead of the consumer (so memory stays bounded when
+        the consumer is the slower side, as when rasterising), and hands each task's samples
+        back as a few stacked arrays (`PackedSamples`) rather than a pickle of every Sample.
+        """
         if workers <= 1:
             yield from self
             return
         import multiprocessing
+        from collections import deque
 
         scene_ids = self.scene_ids()
+        chunks = [scene_ids[i : i + POOL_CHUNK_SCENES] for i in range(0, len(scene_ids), POOL_CHUNK_SCENES)]
         global _POOL_ADAPTER
         _POOL_ADAPTER = self
+        empty = True
         try:
             with multiprocessing.get_context("fork").Pool(workers) as pool:
-                empty = True
-                for scene_id, (samples, bad, error) in zip(
-                    scene_ids, pool.imap(_read_scene, scene_ids, chunksize=POOL_CHUNK_SCENES), strict=True
-                ):
-                    if error is not None:
-                        raise error
-                    self.note_bad_neighbour_frames(scene_id, bad)
+                todo = iter(chunks)
+                pending: deque[Any] = deque()
+                for chunk in todo:
+                    pending.append(pool.apply_async(_read_scenes, (chunk,)))
+                    if len(pending) >= POOL_TASKS_IN_FLIGHT * workers:
+                        break
+                while pending:
+                    packed, notes, error = pending.popleft().get()
+                    more = next(todo, None)
+                    if more is not None:
+                        pending.append(pool.apply_async(_read_scenes, (more,)))
+                    for scene_id, bad in notes:
+                        self.note_bad_neighbour_frames(scene_id, bad)
+                    samples = packed.unpack()
                     empty = empty and not samples
                     yield from samples
+                    if error is not None:
+                        raise error
         finally:
             _POOL_ADAPTER = None
         if empty:
@@ -305,7 +327,8 @@ class DatasetAdapter(abc.ABC):
 
 
 SAMPLE_CACHE_ENV = "TRAJSET_BENCH_SAMPLE_CACHE"
-POOL_CHUNK_SCENES = 8  # scenes per task: amortises the pool's round trip without hurting the order
+POOL_CHUNK_SCENES = 32  # scenes per task: amortises the pool's round trip and the packing
+POOL_TASKS_IN_FLIGHT = 4  # tasks per worker read ahead of the consumer: bounds the memory in transit
 _POOL_ADAPTER: DatasetAdapter | None = None  # the adapter a forked reader works for
 
 
@@ -358,12 +381,76 @@ def _reading_code_digest() -> str:
     return digest.hexdigest()
 
 
-def _read_scene(scene_id: str) -> tuple[list[Sample], int, Exception | None]:
-    """In a pool worker: one scene's samples, the neighbour frames it dropped, or the error."""
+@dataclass(frozen=True)
+class PackedSamples:
+    """Samples in transit from a pool worker: each array field of every sample concatenated
+    along its first axis (with the per-sample lengths), the other fields as they are.
+
+    A few large arrays pickle and unpickle in a fraction of the time of a dozen small ones
+    per sample, and `unpack` rebuilds each Sample as views into them, read-only as the
+    adapter made it, without running `Sample.__post_init__` again (the worker did).
+
+    Attributes:
+        arrays: field -> (the fields of every sample concatenated, (N,) their first-axis lengths).
+        others: per sample, its other fields.
+        samples: samples packed whole, when their arrays did not share trailing shapes and dtypes.
+    """
+
+    arrays: dict[str, tuple[NDArrayAny, NDArrayInt]]
+    others: list[dict[str, Any]]
+    samples: list[Sample]
+
+    @classmethod
+    def pack(cls, samples: list[Sample]) -> PackedSamples:
+        """Pack `samples` (samples of one split, whose fields agree in dtype and trailing shape)."""
+        if not samples:
+            return cls({}, [], [])
+        first = samples[0].__dict__
+        names = [name for name, value in first.items() if isinstance(value, np.ndarray)]
+        arrays: dict[str, tuple[NDArrayAny, NDArrayInt]] = {}
+        for name in names:
+            parts = [getattr(s, name) for s in samples]
+            kind = (parts[0].dtype, parts[0].shape[1:])
+            if any(not isinstance(p, np.ndarray) or (p.dtype, p.shape[1:]) != kind or p.ndim == 0 for p in parts):
+                return cls({}, [], list(samples))
+            arrays[name] = (np.concatenate(parts), np.array([len(p) for p in parts], dtype=np.int64))
+        others = [{k: v for k, v in s.__dict__.items() if k not in arrays} for s in samples]
+        return cls(arrays, others, [])
+
+    def unpack(self) -> list[Sample]:
+        """The samples, in the order packed."""
+        if not self.arrays:
+            return list(self.samples)
+        views: dict[str, list[NDArrayAny]] = {}
+        for name, (values, lengths) in self.arrays.items():
+            values.flags.writeable = False  # every view below inherits it
+            ends = np.cumsum(lengths).tolist()
+            starts = [0, *ends[:-1]]
+            views[name] = [values[a:b] for a, b in zip(starts, ends, strict=True)]
+        out = []
+        for i, fields in enumerate(self.others):
+            sample = object.__new__(Sample)
+            sample.__dict__.update(fields)
+            sample.__dict__.update({name: parts[i] for name, parts in views.items()})
+            out.append(sample)
+        return out
+
+
+def _read_scenes(scene_ids: list[str]) -> tuple[PackedSamples, list[tuple[str, int]], Exception | None]:
+    """In a pool worker: the samples of `scene_ids` in order, packed, each scene's dropped
+    neighbour frames, and the error that stopped the reading (the samples before it come
+    back, as a serial read would have yielded them)."""
     adapter = _POOL_ADAPTER
-    assert adapter is not None
-    try:
-        samples = list(adapter.iter_scene(scene_id))
-    except Exception as exc:  # noqa: BLE001 - handed to the parent, which raises it in order
-        return [], 0, exc
-    return samples, adapter.neighbour_frame_notes().get(scene_id, 0), None
+    if adapter is None:
+        raise RuntimeError("a pool reader runs only inside DatasetAdapter._parse")
+    samples: list[Sample] = []
+    notes: list[tuple[str, int]] = []
+    error: Exception | None = None
+    for scene_id in scene_ids:
+        try:
+            samples.extend(adapter.iter_scene(scene_id))
+        except Exception as exc:  # noqa: BLE001 - handed to the parent, which raises it in order
+            error = exc
+            break
+        notes.append((scene_id, adapter.neighbour_frame_notes().get(scene_id, 0)))
+    return PackedSamples.pack(samples), notes, error
