@@ -235,34 +235,39 @@ class DatasetAdapter(abc.ABC):
             return
         import multiprocessing
         from collections import deque
+        from concurrent.futures import Future, ProcessPoolExecutor
 
         scene_ids = self.scene_ids()
         chunks = [scene_ids[i : i + POOL_CHUNK_SCENES] for i in range(0, len(scene_ids), POOL_CHUNK_SCENES)]
         global _POOL_ADAPTER
         _POOL_ADAPTER = self
         empty = True
+        # concurrent.futures rather than multiprocessing.Pool: the Pool's worker-handler thread
+        # wakes on every result still in its pipe and spins until the result thread has read
+        # it, which cost the parent 10 s of CPU on a 40,000-sample read (0.6 s of real work).
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
         try:
-            with multiprocessing.get_context("fork").Pool(workers) as pool:
-                todo = iter(chunks)
-                pending: deque[Any] = deque()
-                for chunk in todo:
-                    pending.append(pool.apply_async(_read_scenes, (chunk,)))
-                    if len(pending) >= POOL_TASKS_IN_FLIGHT * workers:
-                        break
-                while pending:
-                    packed, notes, error = pending.popleft().get()
-                    more = next(todo, None)
-                    if more is not None:
-                        pending.append(pool.apply_async(_read_scenes, (more,)))
-                    for scene_id, bad in notes:
-                        self.note_bad_neighbour_frames(scene_id, bad)
-                    samples = packed.unpack()
-                    empty = empty and not samples
-                    yield from samples
-                    if error is not None:
-                        raise error
+            todo = iter(chunks)
+            pending: deque[Future[tuple[PackedSamples, list[tuple[str, int]], Exception | None]]] = deque()
+            for chunk in todo:
+                pending.append(pool.submit(_read_scenes, chunk))
+                if len(pending) >= POOL_TASKS_IN_FLIGHT * workers:
+                    break
+            while pending:
+                packed, notes, error = pending.popleft().result()
+                more = next(todo, None)
+                if more is not None:
+                    pending.append(pool.submit(_read_scenes, more))
+                for scene_id, bad in notes:
+                    self.note_bad_neighbour_frames(scene_id, bad)
+                samples = packed.unpack()
+                empty = empty and not samples
+                yield from samples
+                if error is not None:
+                    raise error
         finally:
             _POOL_ADAPTER = None
+            pool.shutdown(wait=True, cancel_futures=True)
         if empty:
             raise self.no_samples_error()
 
@@ -452,5 +457,8 @@ def _read_scenes(scene_ids: list[str]) -> tuple[PackedSamples, list[tuple[str, i
         except Exception as exc:  # noqa: BLE001 - handed to the parent, which raises it in order
             error = exc
             break
-        notes.append((scene_id, adapter.neighbour_frame_notes().get(scene_id, 0)))
+        # the adapter's own record, not `neighbour_frame_notes()`: that copies every scene's
+        # note so far, which made a worker's reading quadratic in the scenes it had read
+        counts: dict[str, int] = adapter.__dict__.get("_bad_neighbour_frames", {})
+        notes.append((scene_id, counts.get(scene_id, 0)))
     return PackedSamples.pack(samples), notes, error
