@@ -76,3 +76,38 @@ def _read(tree, workers: int) -> int:
 def test_read_split(benchmark, tree, workers):
     """Parsing the split's files, no cache, by `workers` processes."""
     assert benchmark.pedantic(_read, args=(tree, workers), rounds=3, iterations=1) == SEQUENCES
+
+
+def measure(root: str, split: str, workers: list[int]) -> None:
+    """The README's full-size figures: read `split` of the tree at `root` with no cache by each
+    number of `workers`, then once writing the parsed-sample cache (a new cache needs a new
+    `$TRAJSET_BENCH_CACHE`) and twice from it, printing wall time, samples/s, the CPU time of the parent and of the workers
+    (getrusage) and the load average."""
+    import resource
+    import time
+
+    def cpu(who: int) -> float:
+        usage = resource.getrusage(who)
+        return usage.ru_utime + usage.ru_stime
+
+    runs = [(w, False, f"parsed by {w} worker(s), no cache") for w in workers]
+    runs += [(max(workers), True, "parsed, the sample cache written")] + [(1, True, "from the sample cache")] * 2
+    for w, cached, what in runs:
+        load = os.getloadavg()[0]
+        parent, children, start = cpu(resource.RUSAGE_SELF), cpu(resource.RUSAGE_CHILDREN), time.perf_counter()
+        n = sum(1 for _ in Argoverse1Adapter(root, split).samples(w, cache=None if cached else False))
+        wall = time.perf_counter() - start
+        parent, children = cpu(resource.RUSAGE_SELF) - parent, cpu(resource.RUSAGE_CHILDREN) - children
+        print(
+            f"{n} samples {what}: {wall:.1f} s ({n / wall:,.0f}/s); CPU parent {parent:.1f} s, "
+            f"workers {children:.1f} s; load {load:.2f} -> {os.getloadavg()[0]:.2f}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) < 3:
+        raise SystemExit("usage: python -m tests.perf.test_scale_perf ROOT SPLIT [WORKERS,...]")
+    measure(sys.argv[1], sys.argv[2], [int(w) for w in (sys.argv[3] if len(sys.argv) > 3 else "1,2").split(",")])
