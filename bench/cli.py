@@ -12,7 +12,7 @@ import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, NoReturn, cast
+from typing import Any, NoReturn, cast, get_args
 
 from bench.core.errors import BenchError
 from bench.core.metrics import FLAVOURS
@@ -21,6 +21,7 @@ from bench.core.registry import list_datasets, list_methods
 from bench.core.schema import Sample
 from bench.core.validate import dumps_strict
 from bench.inputs.raster import RASTER_PRESETS
+from bench.train_config import InputsMode
 
 EXIT_USER_ERROR = 2
 EXIT_NOT_REPRODUCED = 1  # `table` on real data: some cell lies outside the paper's tolerance
@@ -221,6 +222,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         workers=args.workers,
         backbone_weights=args.backbone_weights,
         train_fraction=args.train_fraction,
+        inputs=args.inputs,
     )
     out = args.out or Path("runs") / f"{config.name}-{config.dataset}-seed{config.seed}"
     summary = train_run(config, out, dataroot=args.dataroot, resume=args.resume, progress=not args.json)
@@ -775,6 +777,15 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--epochs", type=POSITIVE_INT, default=None, help="override the number of epochs")
     tr.add_argument("--seed", type=SEED, default=None, help="override the seed")
     tr.add_argument("--workers", type=_int_at_least(0), default=None, help="DataLoader worker processes")
+    tr.add_argument(
+        "--inputs",
+        choices=get_args(InputsMode),
+        default=None,
+        help="how training reads its inputs: cached (the train split rendered once into a raw memory-mapped "
+        "feature cache, 480 KB a sample at the paper geometry) or streamed (rasters and off-road labels drawn "
+        "on the fly in the DataLoader workers from the parsed-sample cache); default: the config's (streamed "
+        "for the *_paper_* configs, cached for the CPU configs)",
+    )
     tr.add_argument(
         "--train-fraction", type=FRACTION, default=None, help="train on a nested seeded fraction of the split"
     )

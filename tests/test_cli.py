@@ -245,3 +245,24 @@ def test_core_imports_without_torch_or_devkits():
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize(("flag", "expected"), [((), "cached"), (("--inputs", "streamed"), "streamed")])
+def test_train_inputs_option_reaches_the_config(flag, expected, tmp_path, monkeypatch):
+    import bench.training
+
+    seen = {}
+
+    def record(config, out, **kwargs):
+        seen["inputs"] = config.inputs
+        return {"epochs": 0, "final_loss": 0.0, "samples_per_s": 0.0, "weights_origin": "seeded random init"}
+
+    monkeypatch.setattr(bench.training, "train_run", record)
+    assert main(["train", "--config", "covernet_cpu", "--out", str(tmp_path / "run"), *flag]) == 0
+    assert seen["inputs"] == expected
+
+
+def test_train_inputs_option_refuses_unknown_modes(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--config", "covernet_cpu", "--inputs", "raw"])
+    assert "invalid choice: 'raw'" in capsys.readouterr().err
