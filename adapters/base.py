@@ -5,6 +5,7 @@ from __future__ import annotations
 import abc
 import functools
 import os
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -319,8 +320,13 @@ class DatasetAdapter(abc.ABC):
         key = _cache_key(self.cache_identity())
         folder = sc.cache_root() / f"{self.name}-{self.split}-{key}"
         if sc.read_meta(folder, key) is None:
-            for _ in self.samples(workers, cache=True):
-                pass
+            from tqdm import tqdm
+
+            # the first read of a real-size split takes minutes: show it (on a terminal only)
+            desc = f"parsing {self.name}/{self.split} into the sample cache"
+            with tqdm(desc=desc, unit="sample", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
+                for _ in self.samples(workers, cache=True):
+                    bar.update()
         if sc.read_meta(folder, key) is None:
             raise BenchError(
                 "the split's samples could not be written to the parsed-sample cache (samples of "
