@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -75,3 +77,13 @@ def drop_a_neighbour_x(path: Any) -> None:
     cells[3] = "nan"
     lines[row] = ",".join(cells)
     path.write_text("\n".join(lines) + "\n")
+
+
+def tree_digest(folder: Path) -> str:
+    """SHA-256 over every file under `folder`: its relative path and its bytes, in path order."""
+    h = hashlib.sha256()
+    for p in sorted(Path(folder).rglob("*")):
+        if p.is_file():
+            h.update(p.relative_to(folder).as_posix().encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()

@@ -5,7 +5,6 @@ number of workers, files that the Argoverse 1.1 reader opens unmodified, and the
 
 from __future__ import annotations
 
-import hashlib
 import json
 
 import numpy as np
@@ -25,15 +24,7 @@ from adapters.synthetic.town import build_town
 from bench.cli import main
 from bench.core.errors import OutputError
 from bench.core.outputs import read_marker
-
-
-def _digest(folder):
-    h = hashlib.sha256()
-    for p in sorted(folder.rglob("*")):
-        if p.is_file():
-            h.update(p.relative_to(folder).as_posix().encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
+from tests.factories import tree_digest
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +39,7 @@ def tree(tmp_path_factory):
 def test_the_same_bytes_whatever_the_number_of_workers(tree, tmp_path):
     two = tmp_path / "two"
     generate_argoverse1(two, train=60, val=25, seed=0, workers=2)
-    assert _digest(two) == _digest(tree)
+    assert tree_digest(two) == tree_digest(tree)
     town = build_town()
     assert episode_csvs(town, 1, 0, 0) != episode_csvs(town, 0, 0, 0)  # the seed matters
 

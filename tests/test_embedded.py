@@ -1,7 +1,5 @@
 """The embedded dataset: real formats, determinism, multimodality."""
 
-import hashlib
-
 import numpy as np
 
 from adapters.argoverse1 import Argoverse1Adapter
@@ -10,15 +8,7 @@ from adapters.argoverse2 import Argoverse2Adapter
 from adapters.nuscenes import NuScenesAdapter
 from adapters.synthetic.nuscenes_writer import write_nuscenes
 from adapters.synthetic.town import build_town
-
-
-def digest(folder):
-    h = hashlib.sha256()
-    for p in sorted(folder.rglob("*")):
-        if p.is_file():
-            h.update(p.relative_to(folder).as_posix().encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
+from tests.factories import tree_digest
 
 
 def test_same_seed_same_files(tmp_path):
@@ -26,7 +16,7 @@ def test_same_seed_same_files(tmp_path):
     write_nuscenes(town, tmp_path / "a", seed=3)
     write_nuscenes(town, tmp_path / "b", seed=3)
     write_nuscenes(town, tmp_path / "c", seed=4)
-    assert digest(tmp_path / "a") == digest(tmp_path / "b") != digest(tmp_path / "c")
+    assert tree_digest(tmp_path / "a") == tree_digest(tmp_path / "b") != tree_digest(tmp_path / "c")
 
 
 def test_counts_per_dataset(embedded_root):
