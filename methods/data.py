@@ -35,24 +35,63 @@ def _normalisation_luts() -> NDArrayAny:
 _LUTS: Final = _normalisation_luts()
 
 
-def image_tensor(raster: NDArrayAny) -> torch.Tensor:
-    """A (H, W, 3) uint8 RGB raster as the (3, H, W) float32 model input: divided by 255,
-    then normalised with the ImageNet statistics (training and prediction both use this).
+def raster_tensor(raster: NDArrayAny) -> torch.Tensor:
+    """A (H, W, 3) uint8 RGB raster as a (3, H, W) uint8 tensor owning a contiguous copy:
+    the `image` of a dataset item, which a DataLoader worker ships at a quarter of the
+    float32 model input's bytes; `normalise_images` makes it the model input after collation.
 
-    One table lookup per channel (`cv2.LUT`) into a contiguous (3, H, W) array: the same
-    values, bit for bit, as those steps in float32 (each output depends on one uint8 value,
-    and the table holds the steps' results for all 256), about ten times faster than the
-    three elementwise passes and the strided copy a permuted view costs when batched;
-    torch's intra-op threads cost more than these per-sample operations on a busy machine."""
+    One `cv2.split` (the channel-planar copy, on uint8 rather than on float32)."""
     import cv2
 
-    image = np.ascontiguousarray(raster, dtype=np.uint8)
-    if image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(f"image_tensor: expected an (H, W, 3) raster, got shape {image.shape}")
-    out = np.empty((3, image.shape[0], image.shape[1]), np.float32)
-    for c, channel in enumerate(cv2.split(image)):
-        out[c] = cv2.LUT(channel, _LUTS[c])
+    image = np.asarray(raster)
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"raster_tensor: expected an (H, W, 3) uint8 raster, got {image.dtype} {image.shape}")
+    out = np.empty((3, image.shape[0], image.shape[1]), np.uint8)
+    for c, channel in enumerate(cv2.split(np.ascontiguousarray(image))):
+        out[c] = channel
     return torch.from_numpy(out)
+
+
+def normalise_images(images: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) or (3, H, W) uint8 RGB images as the float32 model input, on their device:
+    divided by 255, then normalised with the ImageNet statistics (training, evaluation and
+    prediction all use this, once per collated batch).
+
+    A table lookup per channel: the same values, bit for bit, as those steps in float32 (each
+    output depends on one uint8 value, and the table holds the steps' results for all 256).
+    On the CPU one `cv2.LUT` per image plane into the batch's float32 array, about ten times
+    faster than the three elementwise passes (torch's intra-op threads cost more than they
+    give here on a busy machine); on an accelerator the same table indexed by torch there,
+    so only the uint8 bytes cross the bus."""
+    if images.dtype != torch.uint8 or images.ndim not in (3, 4) or images.shape[-3] != 3:
+        raise ValueError(
+            f"normalise_images: expected (B, 3, H, W) or (3, H, W) uint8 images, got {images.dtype} "
+            f"{tuple(images.shape)}"
+        )
+    if images.device.type != "cpu":
+        return normalise_images_torch(images)
+    import cv2
+
+    planes = images.reshape(-1, 3, *images.shape[-2:]).numpy()
+    out = np.empty(planes.shape, np.float32)
+    for b in range(planes.shape[0]):
+        for c in range(3):
+            cv2.LUT(planes[b, c], _LUTS[c], dst=out[b, c])
+    return torch.from_numpy(out.reshape(images.shape))
+
+
+def normalise_images_torch(images: torch.Tensor) -> torch.Tensor:
+    """`normalise_images` by torch indexing into the same table, on the images' device
+    (its path off the CPU; on the CPU too, for the tests)."""
+    table = torch.from_numpy(_LUTS.reshape(3, 256)).to(images.device)
+    channel = torch.arange(3, device=images.device).view(3, 1, 1)
+    return table[channel, images.long()]
+
+
+def image_tensor(raster: NDArrayAny) -> torch.Tensor:
+    """A (H, W, 3) uint8 RGB raster as the (3, H, W) float32 model input (one sample's
+    `normalise_images(raster_tensor(raster))`)."""
+    return normalise_images(raster_tensor(raster))
 
 
 def feature_item(
@@ -66,7 +105,7 @@ def feature_item(
     """The training item of one sample's features (see `CachedFeatures`); each tensor owns
     a copy of its values."""
     out = {
-        "image": image_tensor(raster),
+        "image": raster_tensor(raster),
         "state": torch.from_numpy(np.array(state, dtype=np.float32)),
         "future": torch.from_numpy(np.array(future, dtype=np.float32)),
         "future_valid": torch.from_numpy(np.array(future_valid).astype(bool)),
@@ -77,11 +116,19 @@ def feature_item(
     return out
 
 
+def model_batch(batch: dict[str, torch.Tensor], device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+    """A collated batch of items on `device`, its `image` the float32 model input
+    (`normalise_images`, applied once to the whole batch after the uint8 images moved)."""
+    out = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+    out["image"] = normalise_images(out["image"])
+    return out
+
+
 class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
     """Items of a feature cache as tensors.
 
-    Each item: `image` (3, H, W) float32 normalised, `state` (3,) speed / acceleration /
-    yaw rate, `future` (T, 2) agent-frame metres, `future_valid` (T,) bool, `index` (),
+    Each item: `image` (3, H, W) uint8 RGB (`model_batch` normalises a collated batch),
+    `state` (3,) speed / acceleration / yaw rate, `future` (T, 2) agent-frame metres, `future_valid` (T,) bool, `index` (),
     and `onroad` (K,) float32 when the cache has labels. The memory maps are opened lazily
     in each worker process.
     """
@@ -170,9 +217,12 @@ def make_loader(
     sampler: Sampler[int] | None = None,
     epoch: int = 0,
     drop_last: bool = False,
+    pin_memory: bool = False,
 ) -> DataLoader[dict[str, torch.Tensor]]:
     """A DataLoader whose order depends only on (seed, epoch) (and the sampler's rank).
-    Items are deterministic functions of the cache, so workers need no seeding."""
+    Items are deterministic functions of the cache, so workers need no seeding. Batches hold
+    uint8 images (`model_batch` makes them model inputs); `pin_memory` pins them for a
+    non-blocking copy to a GPU (a thread's copy of every batch, wasted without one)."""
     generator = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
     return DataLoader(
         dataset,
@@ -182,5 +232,6 @@ def make_loader(
         num_workers=workers,
         generator=generator,
         persistent_workers=False,
+        pin_memory=pin_memory,
         drop_last=drop_last,
     )

@@ -25,7 +25,7 @@ from bench.core.protocols import Protocol
 from bench.core.schema import MapGeometry, MapRef, Sample
 from bench.inputs.raster import Rasterizer, get_raster_config
 from bench.training.rundir import load_trained
-from methods.data import image_tensor
+from methods.data import normalise_images, raster_tensor
 from methods.head import decode_top_modes
 
 
@@ -59,7 +59,7 @@ class TrainedMethod(Method):
     def predict(self, samples: Sequence[Sample]) -> PredictionBatch:
         """(B, 10, T, 2) global-frame modes (metres) and (B, 10) probabilities (of the kept
         modes, summing to 1), most likely first, with the head's (B,) diagnostics."""
-        images = torch.stack([image_tensor(self.rasterizer.render(s)) for s in samples])
+        images = normalise_images(torch.stack([raster_tensor(self.rasterizer.render(s)) for s in samples]))
         states = torch.tensor([[s.speed_mps, s.accel_mps2, s.yaw_rate_radps] for s in samples], dtype=torch.float32)
         traj, probs, diagnostics = decode_top_modes(self.head, self.trunk(images, states))
         agent = traj.double().numpy()

@@ -39,7 +39,7 @@ def feature_dir(embedded_root, tmp_path_factory):
 
 
 def test_loader_with_workers_matches_single_process(feature_dir):
-    from methods.data import IMAGENET_MEAN, IMAGENET_STD, CachedFeatures, make_loader
+    from methods.data import IMAGENET_MEAN, IMAGENET_STD, CachedFeatures, make_loader, normalise_images
 
     ds = CachedFeatures(feature_dir)
     meta = json.loads((feature_dir / "meta.json").read_text())
@@ -56,8 +56,10 @@ def test_loader_with_workers_matches_single_process(feature_dir):
     )
     assert sorted(i for b in single for i in b["index"].tolist()) == list(range(100))
     item = ds[0]
+    assert item["image"].dtype == torch.uint8 and single[0]["image"].dtype == torch.uint8  # workers ship uint8
+    assert torch.equal(item["image"].permute(1, 2, 0), torch.from_numpy(np.array(ds.cache.rasters[0])))
     raw = np.array(ds.cache.rasters[0], dtype=np.float32) / 255.0
-    back = item["image"].permute(1, 2, 0).numpy() * np.array(IMAGENET_STD) + np.array(IMAGENET_MEAN)
+    back = normalise_images(item["image"]).permute(1, 2, 0).numpy() * np.array(IMAGENET_STD) + np.array(IMAGENET_MEAN)
     assert np.allclose(back, raw, atol=1e-5) and item["onroad"].shape[0] == meta["set"]["size"]
     other = [b["index"].tolist() for b in make_loader(ds, batch_size=16, shuffle=True, seed=3, epoch=1)]
     assert other != [b["index"].tolist() for b in single]  # a new epoch, a new order
@@ -75,6 +77,25 @@ def test_image_tensor_is_the_torch_normalisation_bit_for_bit():
     got = image_tensor(raster)
     assert got.dtype == torch.float32 and got.shape == (3, 16, 16)
     assert torch.equal(got, reference)
+
+
+def test_batch_normalisation_is_the_per_item_one_bit_for_bit():
+    """A collated uint8 batch normalised once (the CPU's `cv2.LUT` path and the torch
+    indexing an accelerator uses) equals each raster's `image_tensor` stacked, exactly."""
+    from methods.data import image_tensor, model_batch, normalise_images, normalise_images_torch, raster_tensor
+
+    rasters = np.random.default_rng(4).integers(0, 256, (5, 24, 20, 3), dtype=np.uint8)
+    rasters[0, :16, :16] = np.arange(256, dtype=np.uint8).reshape(16, 16, 1)  # every value, every channel
+    reference = torch.stack([image_tensor(r) for r in rasters])
+    batch = torch.stack([raster_tensor(r) for r in rasters])
+    assert batch.dtype == torch.uint8 and batch.shape == (5, 3, 24, 20)
+    for got in (normalise_images(batch), normalise_images_torch(batch), model_batch({"image": batch})["image"]):
+        assert got.dtype == torch.float32 and got.shape == reference.shape and torch.equal(got, reference)
+    assert torch.equal(normalise_images(batch[2]), reference[2])
+    with pytest.raises(ValueError, match="uint8"):
+        normalise_images(reference)
+    with pytest.raises(ValueError, match="uint8"):
+        raster_tensor(rasters[0].astype(np.float32))
 
 
 def _streamed(feature_dir, split="val", **raster_overrides):

@@ -31,7 +31,7 @@ from bench.inputs.feature_cache import FeatureCache
 from bench.scoring import DacInputs, EvalResult, Scorer, check_method_output
 from bench.training.distributed import init_distributed
 from bench.training.rundir import RunDir, load_trained, read_training_log
-from methods.data import CachedFeatures
+from methods.data import CachedFeatures, normalise_images
 from methods.head import decode_top_modes
 from methods.trunk import Trunk
 
@@ -47,7 +47,7 @@ def predict_cache(
     data = CachedFeatures(cache_dir, indices)
     out: dict[str, list[NDArrayAny]] = {}
     for batch in DataLoader(data, batch_size=batch_size, shuffle=False):
-        traj, probs, diagnostics = decode_top_modes(head, trunk(batch["image"], batch["state"]))
+        traj, probs, diagnostics = decode_top_modes(head, trunk(normalise_images(batch["image"]), batch["state"]))
         parts = {
             "trajectories": traj.double().numpy(),
             "probabilities": probs.double().numpy(),

@@ -32,7 +32,7 @@ from bench.training.rundir import (
     save_checkpoint,
     write_training_log,
 )
-from methods.data import CachedFeatures, make_loader
+from methods.data import CachedFeatures, make_loader, model_batch
 from methods.losses import offroad_bce
 from methods.trunk import fit_state_dict, short_reason
 
@@ -124,6 +124,7 @@ def train_run(
             sampler=sampler,
             epoch=epoch,
             drop_last=True,
+            pin_memory=device.type == "cuda",
         )
         generator = torch.Generator().manual_seed(config.seed * 7919 + epoch * 31 + ddp.rank)
         model.train()
@@ -138,7 +139,7 @@ def train_run(
             disable=not (progress and ddp.main and sys.stderr.isatty()),
         )
         for b, cpu_batch in enumerate(bar):
-            batch = {k: v.to(device, non_blocking=True) for k, v in cpu_batch.items()}
+            batch = model_batch(cpu_batch, device)  # uint8 images moved, then normalised there
             if kill_at == f"{epoch}:{b}":
                 os.kill(os.getpid(), 9)
             if phase == "pretrain":

@@ -84,7 +84,7 @@ def run_pipeline(
     (sampled after every batch)."""
     from torch.utils.data import DistributedSampler
 
-    from methods.data import make_loader
+    from methods.data import make_loader, model_batch
 
     if len(dataset) < batch_size:
         raise BenchError(f"the split has {len(dataset)} samples, fewer than one batch of {batch_size}")
@@ -110,7 +110,8 @@ def run_pipeline(
             epoch=epoch,
             drop_last=True,
         )
-        for batch in loader:
+        for cpu_batch in loader:
+            batch = model_batch(cpu_batch)  # the loop's normalisation of the batch, on the CPU
             step += 1
             seen += int(batch["image"].shape[0])
             if first_batch_s is None:

@@ -4,7 +4,9 @@ The paper config's pipeline (`covernet_paper_argoverse_eps2`: the `paper` raster
 at 0.25 m/px, batch 32, off-road labels against its eps = 2 m set) over the embedded
 Argoverse 1.1 train split (200 samples, the generated town's map), with 2 DataLoader
 workers: items drawn on the fly from the parsed-sample cache (`StreamedFeatures`) and, as
-the reference, the same items read from a raw feature cache (`CachedFeatures`). Each round
+the reference, the same items read from a raw feature cache (`CachedFeatures`); the workers
+ship uint8 images and each collated batch is normalised in this process, as the training
+loop does (`methods.data.model_batch`). Each round
 is one loader over 24 batches drawn with replacement (768 samples), so the workers' start
 and their first map tiles are in it, as at an epoch's start.
 
@@ -69,14 +71,14 @@ def paper(embedded_root, tmp_path_factory, request):
 def _draw(dataset, batch_size: int, batches: int, seed: int = 0) -> int:
     from torch.utils.data import RandomSampler
 
-    from methods.data import make_loader
+    from methods.data import make_loader, model_batch
 
     g = torch.Generator().manual_seed(seed)
     sampler = RandomSampler(dataset, replacement=True, num_samples=batch_size * batches, generator=g)
     loader = make_loader(
         dataset, batch_size=batch_size, shuffle=False, seed=seed, workers=WORKERS, sampler=sampler, drop_last=True
     )
-    return sum(int(b["image"].shape[0]) for b in loader)
+    return sum(int(model_batch(b)["image"].shape[0]) for b in loader)  # normalised as the loop does
 
 
 def _record(benchmark, samples: int) -> None:
@@ -103,7 +105,7 @@ def test_cached_pipeline_reference(benchmark, paper):
 
 @pytest.mark.benchmark(group="input-item-paper")
 def test_streamed_item_one_process(benchmark, paper):
-    """One item drawn in this process (read, render, labels, normalisation), for the profile."""
+    """One item drawn in this process (read, render, labels, the uint8 planes), for the profile."""
     _, streamed, _ = paper
     for i in range(len(streamed)):
         streamed[i]  # the canvas tiles are warm, as in a worker after its first batches
