@@ -8,7 +8,8 @@ its memory measured as it goes.
 reads the split into its parsed-sample cache when it has none, builds the config's
 trajectory set (or reads `--set`), then draws `--steps` batches exactly as `train_run`
 would (`bench.training.prepare.training_datasets`, `methods.data.make_loader` over a
-`DistributedSampler` of one rank, epoch after epoch) and prints one JSON object: wall time,
+`DistributedSampler` of one rank, epoch after epoch, each batch's uint8 images normalised
+here as the loop does: `methods.data.model_batch`) and prints one JSON object: wall time,
 samples/s, and the memory of the main process and its DataLoader workers (summed RSS and
 PSS, from /proc) at the steps `--report-at` names. PSS splits the pages workers share with
 the main process between them; RSS counts them in each. Model steps are not run: this
