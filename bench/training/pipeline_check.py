@@ -8,7 +8,8 @@ its memory measured as it goes.
 reads the split into its parsed-sample cache when it has none, builds the config's
 trajectory set (or reads `--set`), then draws `--steps` batches exactly as `train_run`
 would (`bench.training.prepare.training_datasets`, `methods.data.make_loader` over a
-`DistributedSampler` of one rank, epoch after epoch) and prints one JSON object: wall time,
+`DistributedSampler` of one rank, epoch after epoch, each batch's uint8 images normalised
+here as the loop does: `methods.data.model_batch`) and prints one JSON object: wall time,
 samples/s, and the memory of the main process and its DataLoader workers (summed RSS and
 PSS, from /proc) at the steps `--report-at` names. PSS splits the pages workers share with
 the main process between them; RSS counts them in each. Model steps are not run: this
@@ -84,7 +85,7 @@ def run_pipeline(
     (sampled after every batch)."""
     from torch.utils.data import DistributedSampler
 
-    from methods.data import make_loader
+    from methods.data import make_loader, model_batch
 
     if len(dataset) < batch_size:
         raise BenchError(f"the split has {len(dataset)} samples, fewer than one batch of {batch_size}")
@@ -110,7 +111,8 @@ def run_pipeline(
             epoch=epoch,
             drop_last=True,
         )
-        for batch in loader:
+        for cpu_batch in loader:
+            batch = model_batch(cpu_batch)  # the loop's normalisation of the batch, on the CPU
             step += 1
             seen += int(batch["image"].shape[0])
             if first_batch_s is None:
