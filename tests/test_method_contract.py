@@ -66,7 +66,7 @@ def feature_batch(embedded_root, tmp_path_factory):
     from bench.inputs.feature_cache import build_feature_cache
     from bench.inputs.raster import Rasterizer, get_raster_config
     from bench.inputs.trajsets import build_trajectory_set
-    from methods.data import CachedFeatures
+    from methods.data import CachedFeatures, model_batch
 
     adapter = open_dataset("argoverse1", None, "val")
     ts = build_trajectory_set(islice(adapter, 60), adapter.protocol, dataset="argoverse1", epsilon_m=3.0)
@@ -80,7 +80,7 @@ def feature_batch(embedded_root, tmp_path_factory):
         future_steps=30,
     )
     data = CachedFeatures(folder)
-    batch = {k: torch.stack([data[i][k] for i in range(len(data))]) for k in data[0]}
+    batch = model_batch({k: torch.stack([data[i][k] for i in range(len(data))]) for k in data[0]})
     return ts, batch
 
 
