@@ -8,7 +8,9 @@ the reference, the same items read from a raw feature cache (`CachedFeatures`); 
 ship uint8 images and each collated batch is normalised in this process, as the training
 loop does (`methods.data.model_batch`). Each round
 is one loader over 24 batches drawn with replacement (768 samples), so the workers' start
-and their first map tiles are in it, as at an epoch's start.
+and their first map tiles are in it, as at an epoch's start. The steady-state group is what
+an epoch of a real-size split sees after its first batches: one loader over 120 batches,
+timed from the end of batch 24 (the workers started and their canvases warm) to the last.
 
 The memory group measures the pipeline's summed PSS and RSS (main process and workers) on
 a 2,000-sample and a 200,000-sample parsed-sample cache: the 300 embedded Argoverse 1.1
@@ -35,6 +37,7 @@ torch = pytest.importorskip("torch")
 CONFIG = "covernet_paper_argoverse_eps2"
 WORKERS = 2
 BATCHES = 24
+STEADY_BATCHES, STEADY_WARMUP = 120, 24
 MEMORY_SIZES = (2_000, 200_000)
 MEMORY_BATCHES = 60
 
@@ -79,6 +82,49 @@ def _draw(dataset, batch_size: int, batches: int, seed: int = 0) -> int:
         dataset, batch_size=batch_size, shuffle=False, seed=seed, workers=WORKERS, sampler=sampler, drop_last=True
     )
     return sum(int(model_batch(b)["image"].shape[0]) for b in loader)  # normalised as the loop does
+
+
+def _steady_rate(dataset, batch_size: int, seed: int = 0) -> float:
+    """Samples/s of one loader from the end of batch STEADY_WARMUP to its last batch."""
+    import time
+
+    from torch.utils.data import RandomSampler
+
+    from methods.data import make_loader, model_batch
+
+    g = torch.Generator().manual_seed(seed)
+    sampler = RandomSampler(dataset, replacement=True, num_samples=batch_size * STEADY_BATCHES, generator=g)
+    loader = make_loader(
+        dataset, batch_size=batch_size, shuffle=False, seed=seed, workers=WORKERS, sampler=sampler, drop_last=True
+    )
+    start, seen = 0.0, 0
+    for i, batch in enumerate(loader):
+        n = int(model_batch(batch)["image"].shape[0])
+        if i == STEADY_WARMUP - 1:
+            start = time.perf_counter()
+        elif i >= STEADY_WARMUP:
+            seen += n
+    return seen / (time.perf_counter() - start)
+
+
+def _record_steady(benchmark, dataset, batch_size: int) -> None:
+    rates = []
+    benchmark.pedantic(lambda: rates.append(_steady_rate(dataset, batch_size)), rounds=3, iterations=1)
+    benchmark.extra_info["steady_samples_per_s"] = [round(r, 1) for r in rates]
+    benchmark.extra_info["steady_samples_per_s_best"] = round(max(rates), 1)
+    benchmark.extra_info["load_average"] = [round(x, 2) for x in os.getloadavg()]
+
+
+@pytest.mark.benchmark(group="input-pipeline-paper-steady")
+def test_streamed_pipeline_steady_state(benchmark, paper):
+    config, streamed, _ = paper
+    _record_steady(benchmark, streamed, config.batch_size)
+
+
+@pytest.mark.benchmark(group="input-pipeline-paper-steady")
+def test_cached_pipeline_steady_state_reference(benchmark, paper):
+    config, _, cached = paper
+    _record_steady(benchmark, cached, config.batch_size)
 
 
 def _record(benchmark, samples: int) -> None:
