@@ -307,3 +307,63 @@ def test_pool_metadata_round_trip_and_old_files(embedded_root, tmp_path):
         with pytest.raises(DataFormatError, match=message) as info:
             load_trajectory_set(bad)
         assert str(bad) in str(info.value)
+
+
+def reference_greedy_cover(x, eps, *, seed=0, max_size=None, pool="uncovered"):
+    """The cover as built before memory was bounded (all pairs, an int64 CSR), kept to check
+    that the bounded construction picks the same members in the same order."""
+    from scipy.spatial import cKDTree
+
+    n = x.shape[0]
+    order = np.random.default_rng(seed).permutation(n)
+    y = x[order]
+    steps = np.unique(np.linspace(0, y.shape[1] - 1, min(6, y.shape[1])).round().astype(np.int64))
+    pairs = cKDTree(y[:, steps].reshape(n, -1)).query_pairs(r=eps, p=np.inf, output_type="ndarray").astype(np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = y[i] - y[j]
+    keep = ((d * d).sum(-1) <= eps * eps).all(-1)
+    src, dst = np.concatenate([i[keep], j[keep]]), np.concatenate([j[keep], i[keep]])
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n))])
+    adjacency = dst[np.argsort(src, kind="stable")]
+    covered = np.zeros(n, dtype=bool)
+    score = np.diff(indptr) + 1
+    picks = []
+    while not covered.all() and (max_size is None or len(picks) < max_size):
+        best = int(np.argmax(score))
+        picks.append(best)
+        nbrs = adjacency[indptr[best] : indptr[best + 1]]
+        newly = np.concatenate([[best], nbrs[~covered[nbrs]]])
+        covered[newly] = True
+        score -= np.bincount(
+            np.concatenate([adjacency[indptr[e] : indptr[e + 1]] for e in newly] + [newly]), minlength=n
+        )
+        if pool == "uncovered":
+            score[covered] = -1
+    return order[np.asarray(picks, dtype=np.int64)]
+
+
+def clustered_futures(seed, n=700):
+    """Futures bunched around a few modes, with exact duplicates and points snapped to a
+    0.25 m grid, so that many candidates tie on their score."""
+    rng = np.random.default_rng(seed)
+    modes = kinematic_futures(6, 12, 2.0, seed=seed)
+    x = modes[rng.integers(0, 6, n)] + rng.normal(0, 0.8, (n, 1, 2)) * np.linspace(0, 1, 12)[:, None]
+    x = np.round(x * 4) / 4
+    x[n // 2 : n // 2 + 60] = x[:60]  # exact duplicates
+    return x
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bounded_cover_picks_the_reference_members(seed, monkeypatch):
+    import bench.inputs.trajsets as trajsets
+
+    x = clustered_futures(seed)
+    # a tiny block forces many query blocks, in both the build pass and on-demand fetches
+    monkeypatch.setattr(trajsets, "PAIR_BLOCK", 3_000)
+    for eps in (0.5, 1.0, 2.5):
+        for pool in ("uncovered", "all"):
+            for max_size in (None, 5):
+                want = reference_greedy_cover(x, eps, seed=seed, max_size=max_size, pool=pool)
+                for budget in (1 << 30, 0):  # the CSR adjacency, and neighbours re-queried
+                    got = greedy_cover(x, eps, seed=seed, max_size=max_size, pool=pool, budget_bytes=budget)
+                    assert got.dtype == np.int64 and np.array_equal(got, want), (eps, pool, max_size, budget)

@@ -6,9 +6,14 @@ pointwise L2 distance, and a covers b iff delta(a, b) <= epsilon (CoverNet / [S]
 
 Neighbour lists are found without an N x N matrix: delta(a, b) <= eps implies every
 coordinate differs by at most eps, so a KD-tree under the L-infinity norm on a few of the
-points (`PROBE_STEPS` of them) yields a superset of the pairs, which is then filtered
+points (`PROBE_POINTS` of them) yields a superset of the pairs, which is then filtered
 exactly in vectorised chunks. Greedy selection keeps, per candidate, the number of its
 still-uncovered neighbours and updates it as elements get covered: O(nnz + |K| N).
+The tree is queried in blocks of about `PAIR_BLOCK` candidate pairs, so memory is bounded
+by a block and by `ADJACENCY_BUDGET_BYTES` (an int32 CSR adjacency kept while it fits;
+beyond it the neighbours of newly covered elements are fetched again from the tree),
+never by the number of pairs (at epsilon = 2 m on 60,000 Argoverse futures, hundreds of
+millions).
 
 Two candidate pools (`SetPool`): `uncovered` (the default, the suite's construction since
 its first set files) picks only among still-uncovered trajectories, so members never cover
@@ -21,7 +26,7 @@ from __future__ import annotations
 
 import zipfile
 import zlib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Final, Literal, cast, get_args
@@ -39,6 +44,9 @@ from bench.core.validate import bad_coordinate_rows, check_coordinates, dumps_st
 FORMAT_VERSION: Final = 1
 PROBE_POINTS: Final = 6  # points per trajectory the KD-tree indexes
 PAIR_CHUNK: Final = 400_000  # candidate pairs filtered per vectorised step
+PAIR_BLOCK: Final = 2_000_000  # candidate pairs per KD-tree query block
+# the greedy cover keeps an int32 CSR adjacency up to this size; beyond it, it re-queries the tree
+ADJACENCY_BUDGET_BYTES: Final = 1 << 30
 Progress = Callable[[int], None]
 SetPool = Literal["uncovered", "all"]
 SET_POOLS: Final[tuple[str, ...]] = get_args(SetPool)
@@ -71,16 +79,136 @@ def _exact_filter(a: NDArrayFloat, b: NDArrayFloat, i: NDArrayInt, j: NDArrayInt
     return keep
 
 
-def neighbour_pairs(trajectories: NDArrayFloat, epsilon_m: float) -> tuple[NDArrayInt, NDArrayInt]:
-    """All ordered pairs (i, j), i != j, with delta(i, j) <= epsilon_m (each pair both ways)."""
+def _candidates(queries: NDArrayFloat, tree: Any, eps: float) -> tuple[NDArrayInt, NDArrayInt]:
+    """(i, j): every query row i and tree point j whose probes lie within eps (L-infinity),
+    a superset of the pairs with delta <= eps; a zero distance (i's own point) is kept."""
     from scipy.spatial import cKDTree
 
+    found = cKDTree(queries).sparse_distance_matrix(tree, eps, p=np.inf, output_type="ndarray")
+    return found["i"].astype(np.int64), found["j"].astype(np.int64)
+
+
+def _next_rows(rows: int, found: int, budget: int) -> int:
+    """Rows for the next query block so that it yields about `budget` candidate pairs, from
+    the last block's `rows` and the `found` candidates they yielded."""
+    return int(min(max(budget * rows // max(found, 1), 1), 4 * rows, 1 << 20))
+
+
+def _unordered_pairs(
+    x: NDArrayFloat, probe: NDArrayFloat, eps: float, block_pairs: int
+) -> Iterator[tuple[NDArrayInt, NDArrayInt]]:
+    """Every pair i < j with delta(i, j) <= eps exactly once, as chunks of (i, j).
+
+    Rows go in blocks [lo, hi), each queried against a tree of the rows >= lo, so a pair is
+    found once and a block's candidates stay near `block_pairs`: memory is bounded by the
+    block, not by the number of pairs.
+    """
+    from scipy.spatial import cKDTree
+
+    n, lo, rows = x.shape[0], 0, 256
+    while lo < n:
+        hi = min(lo + rows, n)
+        i, j = _candidates(probe[lo:hi], cKDTree(probe[lo:]), eps)
+        found = i.shape[0]
+        upper = j > i
+        i, j = i[upper] + lo, j[upper] + lo
+        keep = _exact_filter(x, x, i, j, eps)
+        yield i[keep], j[keep]
+        lo, rows = hi, _next_rows(hi - lo, found, block_pairs)
+
+
+def neighbour_pairs(trajectories: NDArrayFloat, epsilon_m: float) -> tuple[NDArrayInt, NDArrayInt]:
+    """All ordered pairs (i, j), i != j, with delta(i, j) <= epsilon_m (each pair both ways).
+
+    This holds every pair in memory (16 bytes per ordered pair); `greedy_cover` does not
+    call it and stays within a memory budget instead.
+    """
     x = np.ascontiguousarray(trajectories, dtype=np.float64)
-    pairs = cKDTree(_probe(x)).query_pairs(r=epsilon_m, p=np.inf, output_type="ndarray").astype(np.int64)
-    i, j = pairs[:, 0], pairs[:, 1]
-    keep = _exact_filter(x, x, i, j, epsilon_m)
-    i, j = i[keep], j[keep]
+    chunks = list(_unordered_pairs(x, _probe(x), epsilon_m, PAIR_BLOCK))
+    i = np.concatenate([c[0] for c in chunks])
+    j = np.concatenate([c[1] for c in chunks])
     return np.concatenate([i, j]), np.concatenate([j, i])
+
+
+class _Neighbourhoods:
+    """Exact neighbour lists of the rows of x (each row among its own neighbours), with
+    memory bounded by `budget_bytes`, not by the number of pairs.
+
+    Construction counts every row's neighbours (`degree`, itself included) in one pass over
+    the unordered pairs. While the pairs fit in `budget_bytes` it also keeps them and then
+    holds an int32 CSR adjacency (4 bytes per ordered pair); past the budget it drops them
+    and `touched` re-queries the KD-tree in blocks of about `block_pairs` candidates.
+    """
+
+    def __init__(self, x: NDArrayFloat, eps: float, *, budget_bytes: int, block_pairs: int) -> None:
+        from scipy.spatial import cKDTree
+
+        n = x.shape[0]
+        self.x, self.eps, self.block_pairs = x, eps, block_pairs
+        self.probe = _probe(x)
+        degree = np.ones(n, dtype=np.int64)
+        kept: list[tuple[NDArrayInt, NDArrayInt]] | None = []
+        held = 0
+        for i, j in _unordered_pairs(x, self.probe, eps, block_pairs):
+            degree += np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+            if kept is not None:
+                held += 8 * i.shape[0]  # two int32 per pair, as the CSR will hold them
+                if held > budget_bytes:
+                    kept = None
+                else:
+                    kept.append((i.astype(np.int32), j.astype(np.int32)))
+        self.degree = degree
+        self.indptr: NDArrayInt | None = None
+        self.adjacency: NDArrayAny | None = None
+        if kept is not None:
+            self._build_csr(kept)
+        else:
+            self.tree = cKDTree(self.probe)
+
+    def _build_csr(self, kept: list[tuple[NDArrayInt, NDArrayInt]]) -> None:
+        """The int32 CSR adjacency (itself excluded) from the kept chunks, freed one by one."""
+        n = self.degree.shape[0]
+        indptr = np.concatenate([[0], np.cumsum(self.degree - 1)])
+        adjacency = np.empty(int(indptr[-1]), dtype=np.int32)
+        cursor = indptr[:-1].copy()
+        while kept:
+            i, j = kept.pop(0)
+            rows, cols = np.concatenate([i, j]), np.concatenate([j, i])
+            order = np.argsort(rows, kind="stable")
+            rows, cols = rows[order], cols[order]
+            counts = np.bincount(rows, minlength=n)
+            first = np.concatenate([[0], np.cumsum(counts)])[rows]  # each row's start in this chunk
+            adjacency[cursor[rows] + np.arange(rows.shape[0]) - first] = cols
+            cursor += counts
+        self.indptr, self.adjacency = indptr, adjacency
+
+    def neighbours(self, e: int) -> NDArrayInt:
+        """Row e's neighbours, itself excluded."""
+        if self.adjacency is not None and self.indptr is not None:
+            return np.asarray(self.adjacency[self.indptr[e] : self.indptr[e + 1]], dtype=np.int64)
+        return next(self._ball_blocks(np.array([e])))[1]
+
+    def touched(self, rows: NDArrayInt) -> NDArrayInt:
+        """The neighbours of every row in `rows`, each row itself included (with repeats)."""
+        if self.adjacency is not None and self.indptr is not None:
+            adjacency, indptr = self.adjacency, self.indptr
+            return np.concatenate([adjacency[indptr[e] : indptr[e + 1]] for e in rows] + [rows])
+        return np.concatenate([rows] + [j for _, j in self._ball_blocks(rows)])
+
+    def _ball_blocks(self, rows: NDArrayInt) -> Iterator[tuple[NDArrayInt, NDArrayInt]]:
+        """(i, j) per block of `rows`: the neighbours j != rows[i] of each row, exactly.
+
+        Blocks are cut on the exact degrees so that each holds about `block_pairs`
+        neighbours (the candidates before the exact test are a few times more)."""
+        ends = np.cumsum(self.degree[rows])
+        lo = 0
+        while lo < rows.shape[0]:
+            hi = max(int(np.searchsorted(ends, ends[lo] - self.degree[rows[lo]] + self.block_pairs, "right")), lo + 1)
+            block = rows[lo:hi]
+            i, j = _candidates(self.probe[block], self.tree, self.eps)
+            keep = (j != block[i]) & _exact_filter(self.x[block], self.x, i, j, self.eps)
+            yield i[keep], j[keep]
+            lo = hi
 
 
 def check_pool(pool: str) -> SetPool:
@@ -105,6 +233,7 @@ def greedy_cover(
     max_size: int | None = None,
     progress: Progress | None = None,
     pool: SetPool = DEFAULT_POOL,
+    budget_bytes: int = ADJACENCY_BUDGET_BYTES,
 ) -> NDArrayInt:
     """Indices into `trajectories` of the greedy epsilon-cover, in pick order.
 
@@ -113,6 +242,11 @@ def greedy_cover(
     trajectories (ties: the lowest position after a seeded shuffle, SPEC 3), then marks it
     and its neighbours covered, until nothing is uncovered (or `max_size` picks).
     `progress(n)` is called with the number of newly covered trajectories.
+
+    Memory is bounded, not by the number of neighbour pairs: the neighbour lists are an
+    int32 CSR adjacency while it fits `budget_bytes` (4 bytes per ordered pair; about twice
+    that while it is built), and are otherwise fetched from the KD-tree when needed, in
+    blocks of about `PAIR_BLOCK` pairs (`_Neighbourhoods`). The picks are the same either way.
     """
     restrict = check_pool(pool) == "uncovered"
     x = np.asarray(trajectories, dtype=np.float64)
@@ -120,23 +254,20 @@ def greedy_cover(
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     order = np.random.default_rng(seed).permutation(n)
-    src, dst = neighbour_pairs(x[order], epsilon_m)
-    by_src = np.argsort(src, kind="stable")
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n))])
-    adjacency = dst[by_src]
-    uncovered_count = np.diff(indptr) + 1  # itself included
+    hoods = _Neighbourhoods(
+        np.ascontiguousarray(x[order]), epsilon_m, budget_bytes=budget_bytes, block_pairs=PAIR_BLOCK
+    )
     covered = np.zeros(n, dtype=bool)
-    score = uncovered_count.astype(np.int64)
+    score = hoods.degree.copy()  # uncovered neighbours, itself included
     picks: list[int] = []
     while not covered.all() and (max_size is None or len(picks) < max_size):
         best = int(np.argmax(score))
         picks.append(best)
-        nbrs = adjacency[indptr[best] : indptr[best + 1]]
+        nbrs = hoods.neighbours(best)
         newly = np.concatenate([[best], nbrs[~covered[nbrs]]])
         covered[newly] = True
         # every neighbour of a newly covered element now covers one uncovered element fewer
-        touched = np.concatenate([adjacency[indptr[e] : indptr[e + 1]] for e in newly] + [newly])
-        score -= np.bincount(touched, minlength=n)
+        score -= np.bincount(hoods.touched(newly), minlength=n)
         if restrict:
             score[covered] = -1  # only uncovered candidates may be picked
         # with pool `all` a picked candidate's score is now 0 and an uncovered one's >= 1, so
@@ -152,13 +283,17 @@ def coverage(members: NDArrayFloat, trajectories: NDArrayFloat, epsilon_m: float
 
     m = np.ascontiguousarray(members, dtype=np.float64)
     x = np.ascontiguousarray(trajectories, dtype=np.float64)
-    if m.shape[0] == 0:
-        return np.zeros(x.shape[0], dtype=bool)
-    sparse = cKDTree(_probe(x)).sparse_distance_matrix(cKDTree(_probe(m)), epsilon_m, p=np.inf, output_type="ndarray")
-    i, j = sparse["i"].astype(np.int64), sparse["j"].astype(np.int64)
-    keep = _exact_filter(x, m, i, j, epsilon_m)
     out = np.zeros(x.shape[0], dtype=bool)
-    out[i[keep]] = True
+    if m.shape[0] == 0:
+        return out
+    tree, probe = cKDTree(_probe(m)), _probe(x)
+    lo, rows = 0, 4096
+    while lo < x.shape[0]:  # blocks of trajectories, so memory is bounded by PAIR_BLOCK candidates
+        hi = min(lo + rows, x.shape[0])
+        i, j = _candidates(probe[lo:hi], tree, epsilon_m)
+        keep = _exact_filter(x[lo:hi], m, i, j, epsilon_m)
+        out[lo + i[keep]] = True
+        lo, rows = hi, _next_rows(hi - lo, i.shape[0], PAIR_BLOCK)
     return out
 
 
