@@ -188,27 +188,38 @@ class _Neighbourhoods:
             return np.asarray(self.adjacency[self.indptr[e] : self.indptr[e + 1]], dtype=np.int64)
         return next(self._ball_blocks(np.array([e])))[1]
 
-    def touched(self, rows: NDArrayInt) -> NDArrayInt:
-        """The neighbours of every row in `rows`, each row itself included (with repeats)."""
-        if self.adjacency is not None and self.indptr is not None:
-            adjacency, indptr = self.adjacency, self.indptr
-            return np.concatenate([adjacency[indptr[e] : indptr[e + 1]] for e in rows] + [rows])
-        return np.concatenate([rows] + [j for _, j in self._ball_blocks(rows)])
+    def uncover(self, score: NDArrayInt, rows: NDArrayInt) -> None:
+        """Subtract from `score` (in place) one per neighbour of each row in `rows`, each row
+        itself included: what covering `rows` takes from every candidate's count. Rows go
+        in blocks of about `block_pairs` neighbours, so memory stays bounded."""
+        n = score.shape[0]
+        score -= np.bincount(rows, minlength=n)
+        if self.adjacency is None or self.indptr is None:
+            for _, j in self._ball_blocks(rows):
+                score -= np.bincount(j, minlength=n)
+            return
+        adjacency, indptr = self.adjacency, self.indptr
+        for block in self._row_blocks(rows):
+            score -= np.bincount(np.concatenate([adjacency[indptr[e] : indptr[e + 1]] for e in block]), minlength=n)
 
-    def _ball_blocks(self, rows: NDArrayInt) -> Iterator[tuple[NDArrayInt, NDArrayInt]]:
-        """(i, j) per block of `rows`: the neighbours j != rows[i] of each row, exactly.
-
-        Blocks are cut on the exact degrees so that each holds about `block_pairs`
-        neighbours (the candidates before the exact test are a few times more)."""
+    def _row_blocks(self, rows: NDArrayInt) -> Iterator[NDArrayInt]:
+        """Consecutive slices of `rows` whose degrees sum to about `block_pairs` (one row at least)."""
         ends = np.cumsum(self.degree[rows])
         lo = 0
         while lo < rows.shape[0]:
-            hi = max(int(np.searchsorted(ends, ends[lo] - self.degree[rows[lo]] + self.block_pairs, "right")), lo + 1)
-            block = rows[lo:hi]
+            start = ends[lo] - self.degree[rows[lo]]
+            hi = max(int(np.searchsorted(ends, start + self.block_pairs, "right")), lo + 1)
+            yield rows[lo:hi]
+            lo = hi
+
+    def _ball_blocks(self, rows: NDArrayInt) -> Iterator[tuple[NDArrayInt, NDArrayInt]]:
+        """(i, j) per block of `rows` (`_row_blocks`): the neighbours j != rows[i] of each
+        row, exactly, from the KD-tree (the candidates before the exact test are a few
+        times more than the neighbours)."""
+        for block in self._row_blocks(rows):
             i, j = _candidates(self.probe[block], self.tree, self.eps)
             keep = (j != block[i]) & _exact_filter(self.x[block], self.x, i, j, self.eps)
             yield i[keep], j[keep]
-            lo = hi
 
 
 def check_pool(pool: str) -> SetPool:
@@ -267,7 +278,7 @@ def greedy_cover(
         newly = np.concatenate([[best], nbrs[~covered[nbrs]]])
         covered[newly] = True
         # every neighbour of a newly covered element now covers one uncovered element fewer
-        score -= np.bincount(hoods.touched(newly), minlength=n)
+        hoods.uncover(score, newly)
         if restrict:
             score[covered] = -1  # only uncovered candidates may be picked
         # with pool `all` a picked candidate's score is now 0 and an uncovered one's >= 1, so
