@@ -71,16 +71,23 @@ def paper(embedded_root, tmp_path_factory, request):
     return config, streamed, CachedFeatures(folder)
 
 
-def _draw(dataset, batch_size: int, batches: int, seed: int = 0) -> int:
+def _loader(dataset, batch_size: int, batches: int, seed: int = 0):
+    """A WORKERS-worker loader over `batches` batches drawn with replacement."""
     from torch.utils.data import RandomSampler
 
-    from methods.data import make_loader, model_batch
+    from methods.data import make_loader
 
     g = torch.Generator().manual_seed(seed)
     sampler = RandomSampler(dataset, replacement=True, num_samples=batch_size * batches, generator=g)
-    loader = make_loader(
+    return make_loader(
         dataset, batch_size=batch_size, shuffle=False, seed=seed, workers=WORKERS, sampler=sampler, drop_last=True
     )
+
+
+def _draw(dataset, batch_size: int, batches: int, seed: int = 0) -> int:
+    from methods.data import model_batch
+
+    loader = _loader(dataset, batch_size, batches, seed)
     return sum(int(model_batch(b)["image"].shape[0]) for b in loader)  # normalised as the loop does
 
 
@@ -88,17 +95,10 @@ def _steady_rate(dataset, batch_size: int, seed: int = 0) -> float:
     """Samples/s of one loader from the end of batch STEADY_WARMUP to its last batch."""
     import time
 
-    from torch.utils.data import RandomSampler
+    from methods.data import model_batch
 
-    from methods.data import make_loader, model_batch
-
-    g = torch.Generator().manual_seed(seed)
-    sampler = RandomSampler(dataset, replacement=True, num_samples=batch_size * STEADY_BATCHES, generator=g)
-    loader = make_loader(
-        dataset, batch_size=batch_size, shuffle=False, seed=seed, workers=WORKERS, sampler=sampler, drop_last=True
-    )
     start, seen = 0.0, 0
-    for i, batch in enumerate(loader):
+    for i, batch in enumerate(_loader(dataset, batch_size, STEADY_BATCHES, seed)):
         n = int(model_batch(batch)["image"].shape[0])
         if i == STEADY_WARMUP - 1:
             start = time.perf_counter()
