@@ -10,7 +10,7 @@ from typing import Any, Final
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
 
 from bench.core.typing import NDArrayAny
 from bench.inputs.feature_cache import FeatureCache
@@ -234,4 +234,34 @@ def make_loader(
         persistent_workers=False,
         pin_memory=pin_memory,
         drop_last=drop_last,
+    )
+
+
+def epoch_loader(
+    dataset: Dataset[dict[str, torch.Tensor]],
+    *,
+    batch_size: int,
+    seed: int,
+    workers: int,
+    epoch: int,
+    world: int = 1,
+    rank: int = 0,
+    pin_memory: bool = False,
+) -> DataLoader[dict[str, torch.Tensor]]:
+    """The loader a training epoch iterates: this rank's shuffled DistributedSampler shard
+    (whole batches only) of `dataset` for (seed, epoch), in `make_loader`."""
+    sampler: DistributedSampler[Any] = DistributedSampler(
+        dataset, num_replicas=world, rank=rank, shuffle=True, seed=seed, drop_last=True
+    )
+    sampler.set_epoch(epoch)
+    return make_loader(
+        dataset,
+        batch_size=batch_size,
+        shuffle=False,
+        seed=seed,
+        workers=workers,
+        sampler=sampler,
+        epoch=epoch,
+        drop_last=True,
+        pin_memory=pin_memory,
     )

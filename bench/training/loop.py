@@ -16,7 +16,6 @@ from typing import Any, Final
 import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DistributedSampler
 from tqdm import tqdm
 
 from bench.core.errors import DataFormatError, MissingDataError
@@ -32,7 +31,7 @@ from bench.training.rundir import (
     save_checkpoint,
     write_training_log,
 )
-from methods.data import CachedFeatures, make_loader, model_batch
+from methods.data import CachedFeatures, epoch_loader, model_batch
 from methods.losses import offroad_bce
 from methods.trunk import fit_state_dict, short_reason
 
@@ -111,19 +110,14 @@ def train_run(
         lr = config.lr * config.lr_decay**phase_epoch
         for group in optimizer.param_groups:
             group["lr"] = lr
-        sampler: DistributedSampler[Any] = DistributedSampler(
-            data, num_replicas=ddp.world, rank=ddp.rank, shuffle=True, seed=config.seed, drop_last=True
-        )
-        sampler.set_epoch(epoch)
-        loader = make_loader(
+        loader = epoch_loader(
             data,
             batch_size=per_rank,
-            shuffle=False,
             seed=config.seed,
             workers=config.workers,
-            sampler=sampler,
             epoch=epoch,
-            drop_last=True,
+            world=ddp.world,
+            rank=ddp.rank,
             pin_memory=device.type == "cuda",
         )
         generator = torch.Generator().manual_seed(config.seed * 7919 + epoch * 31 + ddp.rank)

@@ -7,7 +7,7 @@ its memory measured as it goes.
 
 reads the split into its parsed-sample cache when it has none, builds the config's
 trajectory set (or reads `--set`), then draws `--steps` batches exactly as `train_run`
-would (`bench.training.prepare.training_datasets`, `methods.data.make_loader` over a
+would (`bench.training.prepare.training_datasets`, `methods.data.epoch_loader`, the loop's own: a
 `DistributedSampler` of one rank, epoch after epoch, each batch's uint8 images normalised
 here as the loop does: `methods.data.model_batch`) and prints one JSON object: wall time,
 samples/s, and the memory of the main process and its DataLoader workers (summed RSS and
@@ -83,9 +83,7 @@ def run_pipeline(
     shuffled, last partial batch dropped, a new order each epoch); returns wall seconds,
     samples/s, and at each step of `report_at` the memory now and the most seen so far
     (sampled after every batch)."""
-    from torch.utils.data import DistributedSampler
-
-    from methods.data import make_loader, model_batch
+    from methods.data import epoch_loader, model_batch
 
     if len(dataset) < batch_size:
         raise BenchError(f"the split has {len(dataset)} samples, fewer than one batch of {batch_size}")
@@ -97,20 +95,7 @@ def run_pipeline(
     started = time.perf_counter()
     first_batch_s = None
     while step < steps:
-        sampler: DistributedSampler[Any] = DistributedSampler(
-            dataset, num_replicas=1, rank=0, shuffle=True, seed=seed, drop_last=True
-        )
-        sampler.set_epoch(epoch)
-        loader = make_loader(
-            dataset,
-            batch_size=batch_size,
-            shuffle=False,
-            seed=seed,
-            workers=workers,
-            sampler=sampler,
-            epoch=epoch,
-            drop_last=True,
-        )
+        loader = epoch_loader(dataset, batch_size=batch_size, seed=seed, workers=workers, epoch=epoch)
         for cpu_batch in loader:
             batch = model_batch(cpu_batch)  # the loop's normalisation of the batch, on the CPU
             step += 1
