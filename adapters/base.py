@@ -183,14 +183,24 @@ class DatasetAdapter(abc.ABC):
         reading with this adapter as it is); a worker's error is raised here, as the same
         one-line message.
         """
-        from bench.core import sample_cache as sc
-
         use = cache if cache is not None else os.environ.get(SAMPLE_CACHE_ENV, "1") != "0"
         if not use:
             yield from self._parse(workers)
             return
+        yield from self._through_cache(workers, *self._cache_location())
+
+    def _cache_location(self) -> tuple[str, Path]:
+        """(key, folder) of the split's parsed-sample cache as its files and code are now."""
+        from bench.core import sample_cache as sc
+
         key = _cache_key(self.cache_identity())
-        folder = sc.cache_root() / f"{self.name}-{self.split}-{key}"
+        return key, sc.cache_root() / f"{self.name}-{self.split}-{key}"
+
+    def _through_cache(self, workers: int, key: str, folder: Path) -> Iterator[Sample]:
+        """The samples from the cache at `folder` when it is a complete cache of `key`, else
+        parsed from the files and written there as they go (kept only when the read ends)."""
+        from bench.core import sample_cache as sc
+
         meta = sc.read_meta(folder, key)
         if meta is not None:
             try:
@@ -317,15 +327,14 @@ class DatasetAdapter(abc.ABC):
         says. Raises `BenchError` naming the folder when its samples cannot be cached."""
         from bench.core import sample_cache as sc
 
-        key = _cache_key(self.cache_identity())
-        folder = sc.cache_root() / f"{self.name}-{self.split}-{key}"
+        key, folder = self._cache_location()
         if sc.read_meta(folder, key) is None:
             from tqdm import tqdm
 
             # the first read of a real-size split takes minutes: show it (on a terminal only)
             desc = f"parsing {self.name}/{self.split} into the sample cache"
             with tqdm(desc=desc, unit="sample", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
-                for _ in self.samples(workers, cache=True):
+                for _ in self._through_cache(workers, key, folder):
                     bar.update()
         if sc.read_meta(folder, key) is None:
             raise BenchError(
