@@ -14,7 +14,7 @@ imputed as 4.5 m x 2.0 m.
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -22,6 +22,7 @@ from typing import Any, Final
 import numpy as np
 import pandas as pd
 
+from adapters.argoverse1_batch import GriddedSequence
 from adapters.base import DatasetAdapter
 from adapters.readers import require_file
 from bench.core.drivable import DrivableRaster
@@ -74,6 +75,8 @@ def read_sequence_csv(path: Path) -> pd.DataFrame:
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise DataFormatError(f"CSV lacks column(s) {', '.join(missing)}", dataset="argoverse1", path=path)
+    if df.empty:
+        raise DataFormatError("the CSV has a header but no data rows", dataset="argoverse1", path=path)
     for col in ("TRACK_ID", "OBJECT_TYPE", "CITY_NAME"):
         if df[col].isna().any():
             row = int(np.flatnonzero(df[col].isna().to_numpy())[0])
@@ -270,6 +273,10 @@ def read_sequence(path: Path) -> SequenceColumns:
     )
 
 
+BATCH_FILES: Final = 64  # files parsed together: pyarrow's fixed cost per call is paid once for them
+BATCH_BYTES: Final = 4 << 20  # and at most about this much CSV in memory at once
+
+
 class Argoverse1Adapter(DatasetAdapter):
     """Argoverse 1.1 forecasting sequences as agent-centric samples (one per CSV)."""
 
@@ -334,6 +341,39 @@ class Argoverse1Adapter(DatasetAdapter):
     def iter_scene(self, scene_id: str) -> Iterator[Sample]:
         """The one sample of `<scene_id>.csv`: the AGENT track in city-frame metres, present at the last observed
         frame, headings from 0.5 s displacements, boxes imputed as 4.5 m x 2.0 m."""
+        yield self._sample(scene_id, self._grid_alone(scene_id))
+
+    def read_scenes(self, scene_ids: Sequence[str]) -> Iterator[tuple[str, list[Sample]]]:
+        """Each scene's sample, as `iter_scene` gives it, from batches of files parsed and gridded
+        together (`adapters.argoverse1_batch`); a file the batch cannot read is read alone, in its
+        turn, and its error raised there."""
+        from adapters.argoverse1_batch import read_batch
+
+        cities = CITIES if self.map_dir is not None else None
+        chunk: list[str] = []
+        datas: list[bytes] = []
+        size = 0
+        for i, scene_id in enumerate(scene_ids):
+            try:
+                datas.append((self._folder / f"{scene_id}.csv").read_bytes())
+            except OSError:
+                datas.append(b"")  # read alone, which names the file and the problem
+            chunk.append(scene_id)
+            size += len(datas[-1])
+            if len(chunk) < BATCH_FILES and size < BATCH_BYTES and i + 1 < len(scene_ids):
+                continue
+            for sid, gridded in zip(chunk, read_batch(datas, self.protocol, cities), strict=True):
+                if gridded is None:
+                    yield sid, list(self.iter_scene(sid))
+                else:
+                    self.note_bad_neighbour_frames(sid, 0)
+                    yield sid, [self._sample(sid, gridded)]
+            chunk, datas, size = [], [], 0
+
+    def _grid_alone(self, scene_id: str) -> GriddedSequence:
+        """`<scene_id>.csv` read and gridded on its own (`read_sequence`), any file: a neighbour's
+        bad X / Y drops that row (counted in the bad-neighbour-frame note), and everything else
+        wrong is an error naming the file."""
         path = self._folder / f"{scene_id}.csv"
         seq = read_sequence(path)
         p = self.protocol
@@ -350,7 +390,6 @@ class Argoverse1Adapter(DatasetAdapter):
             raise DataFormatError(
                 f"CITY_NAME {city[:40]!r} is not one of {', '.join(CITIES)}", dataset=self.name, path=path
             )
-        map_ref = MapRef("argoverse1", str(self.map_dir), city) if self.map_dir is not None else None
         h = p.history_steps
         frame = np.searchsorted(times, seq.timestamp)
         # (track, frame) positions, 0 where a track has no good row; `valid` says which are observed
@@ -384,9 +423,8 @@ class Argoverse1Adapter(DatasetAdapter):
         if "AGENT" not in seq.track_types:
             raise DataFormatError("the AGENT track's first row has another OBJECT_TYPE", dataset=self.name, path=path)
         agent = seq.track_types.index("AGENT")
-        agent_id = seq.track_ids[agent]
         avalid = valid[agent]
-        if not avalid[: h + p.future_steps].all():
+        if not avalid[:needed].all():
             raise DataFormatError("the AGENT track has missing frames", dataset=self.name, path=path)
         # the agent (row 0) and every neighbour seen in the history, with their headings in one
         # batched pass (each track's are its own: the same floats as alone)
@@ -395,42 +433,59 @@ class Argoverse1Adapter(DatasetAdapter):
         seen[agent] = False
         others = np.flatnonzero(seen)
         tracks = np.concatenate(([agent], others))
-        track_valid = valid_h[tracks]
         track_xy = grid[tracks, :h]
-        headings = headings_from_positions_batch(track_xy, track_valid, p.stride_steps)
-        hist_xy, heading = track_xy[0], headings[0]
-        state = finite_difference_state(hist_xy, heading, avalid[:h], p.hz, p.stride_steps)
-        vel = np.zeros((h, 2))
-        vel[1:] = (hist_xy[1:] - hist_xy[:-1]) * p.hz
-        n_xy, n_valid, n_heading = track_xy[1:], track_valid[1:], headings[1:]
+        hist_xy = track_xy[0]
+        velocity = np.zeros((h, 2))
+        velocity[1:] = (hist_xy[1:] - hist_xy[:-1]) * p.hz
         other_ids = others.tolist()
-        yield Sample(
+        return GriddedSequence(
+            agent_id=seq.track_ids[agent],
+            city=city,
+            timestamp_s=float(times[h - 1]),
+            track_xy=track_xy,
+            track_valid=valid_h[tracks],
+            track_heading=headings_from_positions_batch(track_xy, valid_h[tracks], p.stride_steps),
+            history_velocity=velocity,
+            future_xy=grid[agent, h:needed],
+            future_valid=avalid[h:needed],
+            neighbour_ids=tuple(map(seq.track_ids.__getitem__, other_ids)),
+            neighbour_types=tuple(map(seq.track_types.__getitem__, other_ids)),
+        )
+
+    def _sample(self, scene_id: str, seq: GriddedSequence) -> Sample:
+        """The Sample of a gridded sequence (`_grid_alone` or a batch's)."""
+        p = self.protocol
+        h = p.history_steps
+        hist_xy, heading, hist_valid = seq.track_xy[0], seq.track_heading[0], seq.track_valid[0]
+        state = finite_difference_state(hist_xy, heading, hist_valid, p.hz, p.stride_steps)
+        m = len(seq.neighbour_ids)
+        return Sample(
             dataset=self.name,
             split=self.split,
             protocol=p.name,
             scene_id=scene_id,
-            agent_id=agent_id,
+            agent_id=seq.agent_id,
             frame_id=str(h - 1),
-            timestamp_s=float(times[h - 1]),
+            timestamp_s=seq.timestamp_s,
             hz=p.hz,
             agent_category="AGENT",
             agent_size_m=IMPUTED_SIZE_M,
             history_xy=hist_xy,
             history_heading=heading,
-            history_velocity=vel,
-            history_valid=avalid[:h],
-            future_xy=grid[agent, h : h + p.future_steps],
-            future_valid=avalid[h : h + p.future_steps],
+            history_velocity=seq.history_velocity,
+            history_valid=hist_valid,
+            future_xy=seq.future_xy,
+            future_valid=seq.future_valid,
             speed_mps=state.speed_mps,
             accel_mps2=state.accel_mps2,
             yaw_rate_radps=state.yaw_rate_radps,
-            neighbour_ids=tuple(map(seq.track_ids.__getitem__, other_ids)),
-            neighbour_categories=tuple(map(seq.track_types.__getitem__, other_ids)),
-            neighbour_xy=n_xy,
-            neighbour_heading=n_heading,
-            neighbour_valid=n_valid,
-            neighbour_size_m=np.repeat(IMPUTED_SIZE_M[None], others.size, axis=0),
-            map_ref=map_ref,
+            neighbour_ids=seq.neighbour_ids,
+            neighbour_categories=seq.neighbour_types,
+            neighbour_xy=seq.track_xy[1:],
+            neighbour_heading=seq.track_heading[1:],
+            neighbour_valid=seq.track_valid[1:],
+            neighbour_size_m=np.repeat(IMPUTED_SIZE_M[None], m, axis=0),
+            map_ref=MapRef("argoverse1", str(self.map_dir), seq.city) if self.map_dir is not None else None,
         )
 
     def load_map(self, ref: MapRef) -> MapGeometry:

@@ -6,7 +6,7 @@ import abc
 import functools
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -99,6 +99,13 @@ class DatasetAdapter(abc.ABC):
     @abc.abstractmethod
     def iter_scene(self, scene_id: str) -> Iterator[Sample]:
         """The samples of one scene, in a deterministic order."""
+
+    def read_scenes(self, scene_ids: Sequence[str]) -> Iterator[tuple[str, list[Sample]]]:
+        """(scene id, its samples as `iter_scene` gives them) for each of `scene_ids`, in order.
+        An adapter may read several scenes at once (the Argoverse 1.1 reader parses files in
+        batches); a scene's error is raised in its turn, after the scenes before it."""
+        for scene_id in scene_ids:
+            yield scene_id, list(self.iter_scene(scene_id))
 
     @abc.abstractmethod
     def load_map(self, ref: MapRef) -> MapGeometry:
@@ -285,10 +292,9 @@ class DatasetAdapter(abc.ABC):
     def __iter__(self) -> Iterator[Sample]:
         """Every sample of the split; a split without one is an error naming the folder."""
         empty = True
-        for scene_id in self.scene_ids():
-            for sample in self.iter_scene(scene_id):
-                empty = False
-                yield sample
+        for _, samples in self.read_scenes(self.scene_ids()):
+            empty = empty and not samples
+            yield from samples
         if empty:
             raise self.no_samples_error()
 
@@ -298,8 +304,8 @@ class DatasetAdapter(abc.ABC):
         samples = 0
         agents: set[tuple[str, str]] = set()
         has_map = False
-        for scene_id in scenes:
-            for sample in self.iter_scene(scene_id):
+        for scene_id, scene_samples in self.read_scenes(scenes):
+            for sample in scene_samples:
                 samples += 1
                 agents.add((scene_id, sample.agent_id))
                 has_map = has_map or sample.map_ref is not None
@@ -466,12 +472,16 @@ def _read_scenes(scene_ids: list[str]) -> tuple[PackedSamples, list[tuple[str, i
     samples: list[Sample] = []
     notes: list[tuple[str, int]] = []
     error: Exception | None = None
-    for scene_id in scene_ids:
+    scenes = adapter.read_scenes(scene_ids)
+    while True:
         try:
-            samples.extend(adapter.iter_scene(scene_id))
+            scene_id, scene_samples = next(scenes)
+        except StopIteration:
+            break
         except Exception as exc:  # noqa: BLE001 - handed to the parent, which raises it in order
             error = exc
             break
+        samples.extend(scene_samples)
         # the adapter's own record, not `neighbour_frame_notes()`: that copies every scene's
         # note so far, which made a worker's reading quadratic in the scenes it had read
         counts: dict[str, int] = adapter.__dict__.get("_bad_neighbour_frames", {})

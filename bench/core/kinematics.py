@@ -79,6 +79,18 @@ def _reaches(dx: NDArrayFloat, dy: NDArrayFloat, min_displacement_m: float) -> N
     return ok
 
 
+def _spans_less(x: NDArrayFloat, y: NDArrayFloat, valid: NDArrayBool, min_displacement_m: float) -> NDArrayBool:
+    """(N,) whether no two observed positions of a track can be `min_displacement_m` apart: the
+    diagonal of their bounding box is shorter, by a margin (`_SQUARES_BAND`) far wider than
+    the rounding of any difference or hypot. Each difference of two of its positions is at most
+    the box's side in each axis (rounding is monotonic), so the rule's hypot test fails on every
+    pair of such a track (a parked one, say). A NaN position never rules a track out."""
+    with np.errstate(invalid="ignore"):
+        span_x = np.where(valid, x, -np.inf).max(axis=1) - np.where(valid, x, np.inf).min(axis=1)
+        span_y = np.where(valid, y, -np.inf).max(axis=1) - np.where(valid, y, np.inf).min(axis=1)
+        return np.asarray(np.hypot(span_x, span_y) < min_displacement_m * (1.0 - _SQUARES_BAND))
+
+
 @functools.lru_cache(maxsize=32)
 def _frame_pairs(n: int) -> tuple[NDArrayBool, NDArrayInt]:
     """((n, n) [t, j] = j < t, (n,) 0..n-1), read-only, for `n` frames."""
@@ -92,9 +104,13 @@ def headings_from_positions_batch(
     xy: NDArrayFloat, valid: NDArrayBool, stride_steps: int, min_displacement_m: float = MIN_HEADING_DISPLACEMENT_M
 ) -> NDArrayFloat:
     """(N, H) headings of N tracks at once, each exactly as `headings_from_positions` gives
-    it, in one vectorised pass: every pair of frames of every track, (N, H, H), then the
-    rule's choice of pair per frame. The floats are the rule's: the same differences and
+    it, vectorised over tracks and frames. The floats are the rule's: the same differences and
     arctan2, and its hypot test decided as it decides (`_reaches`).
+
+    Pairs are formed only where the rule looks at them: first the preferred stride of every
+    frame, then, for the observed frames it does not define, every earlier frame (the first
+    that reaches is the longest stride). Parked and partly seen tracks need the second step on
+    many frames, moving ones on few; either way it is far fewer pairs than all (N, H, H).
 
     Args:
         xy: (N, H, 2) positions, oldest first, metres.
@@ -105,27 +121,41 @@ def headings_from_positions_batch(
     n_tracks, n = valid.shape
     if n_tracks == 0 or n == 0:
         return np.zeros((n_tracks, n), dtype=np.float64)
-    earlier, frames = _frame_pairs(n)
     x, y = np.ascontiguousarray(xy[..., 0]), np.ascontiguousarray(xy[..., 1])
-    dx = x[:, :, None] - x[:, None, :]  # [k, t, j] = x_t - x_j
-    dy = y[:, :, None] - y[:, None, :]
-    ok = _reaches(dx, dy, min_displacement_m)
-    ok &= valid[:, :, None]
-    ok &= valid[:, None, :]
-    ok &= earlier
-    # the longest stride with enough displacement (the first j), or the preferred one where it has
-    j = ok.argmax(axis=2)
+    angle = np.zeros((n_tracks, n), dtype=np.float64)
+    defined = np.zeros((n_tracks, n), dtype=bool)
     s = stride_steps
     if 0 < s < n:
-        preferred = np.diagonal(ok, offset=-s, axis1=1, axis2=2)  # [k, i] = ok[k, i + s, i]
-        j[:, s:] = np.where(preferred, frames[: n - s], j[:, s:])
-    pair = j + np.arange(0, n_tracks * n * n, n).reshape(n_tracks, n)  # flat index of [k, t, j]
-    angle = np.arctan2(dy.reshape(-1)[pair], dx.reshape(-1)[pair])
-    # where no stride defines a heading (ok is False at the argmax), the previous frame's (0
-    # before the first defined one)
-    last = np.where(ok.reshape(-1)[pair], frames, -1)
+        dx, dy = x[:, s:] - x[:, :-s], y[:, s:] - y[:, :-s]  # [k, t - s] = p_t - p_{t-s}
+        preferred = _reaches(dx, dy, min_displacement_m)
+        preferred &= valid[:, s:]
+        preferred &= valid[:, :-s]
+        angle[:, s:] = np.arctan2(dy, dx)
+        defined[:, s:] = preferred
+    # the observed frames the preferred stride leaves: the earliest frame j < t that reaches,
+    # looked for only in tracks that span enough (`_spans_less` rules the others out exactly)
+    need = valid & ~defined
+    need[:, 0] = False
+    need &= ~_spans_less(x, y, valid, min_displacement_m)[:, None]
+    k, t = need.nonzero()
+    if k.size:
+        xk, yk = x[k], y[k]  # (K, H) rows of the tracks, gathered whole (faster than a fancy slice)
+        rows = np.arange(k.size)
+        # [i, j] = p_t - p_j of track k_i, for every j < H - 1 (those not before t are masked)
+        dx = xk[rows, t, None] - xk[:, : n - 1]
+        dy = yk[rows, t, None] - yk[:, : n - 1]
+        ok = _reaches(dx, dy, min_displacement_m)
+        ok &= valid[k, : n - 1]
+        ok &= _frame_pairs(n)[0][t, : n - 1]
+        found = ok.any(axis=1).nonzero()[0]
+        j = ok[found].argmax(axis=1)
+        angle[k[found], t[found]] = np.arctan2(dy[found, j], dx[found, j])
+        defined[k[found], t[found]] = True
+    # where no stride defines a heading, the previous frame's (0 before the first defined one)
+    frames = _frame_pairs(n)[1]
+    last = np.where(defined, frames, -1)
     np.maximum.accumulate(last, axis=1, out=last)
-    held = angle.reshape(-1)[np.maximum(last, 0) + np.arange(0, n_tracks * n, n)[:, None]]
+    held = np.take_along_axis(angle, np.maximum(last, 0), axis=1)
     return np.where(last >= 0, held, 0.0)
 
 

@@ -34,7 +34,7 @@ def describe_value(value: float) -> str:
 def bad_coordinate_rows(xy: NDArrayAny, limit: float = MAX_ABS_COORD_M) -> NDArrayBool:
     """(N,) rows of the (N, D) array holding a non-finite value or one beyond `limit`."""
     a = np.asarray(xy, dtype=np.float64)
-    a = a.reshape(a.shape[0], -1) if a.ndim > 1 else a[:, None]
+    a = a.reshape(a.shape[0], int(np.prod(a.shape[1:]))) if a.ndim > 1 else a[:, None]  # also with no rows
     with np.errstate(invalid="ignore"):
         return np.asarray(~np.isfinite(a).all(1) | (np.abs(a) > limit).any(1))
 

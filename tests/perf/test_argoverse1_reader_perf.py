@@ -1,7 +1,9 @@
-"""Argoverse 1.1 reading throughput in one process (one core): the reader (pyarrow + vectorised
-gridding), its own pandas path (`read_sequence_csv`, what it falls back to for a malformed
-file), and the reader as it was when issue 11 was filed (`reference_argoverse1_reader`, all
-pandas, frozen), on the same files in the same run.
+"""Argoverse 1.1 reading throughput in one process (one core): the reader as a split is read
+(batches of files parsed and gridded together, `adapters.argoverse1_batch`), the same reader
+one file at a time (`iter_scene`, what a lone or malformed file takes), its pandas path
+(`read_sequence_csv`, what a malformed file falls back to), and the reader as it was when issue
+11 was filed (`reference_argoverse1_reader`, all pandas, frozen), on the same files in the same
+run.
 
 Run with `pytest tests/perf/test_argoverse1_reader_perf.py --benchmark-enable`. Two groups:
 
@@ -10,16 +12,20 @@ Run with `pytest tests/perf/test_argoverse1_reader_perf.py --benchmark-enable`. 
   (`time.process_time`), so sequences per CPU-second: the per-core figure, and the one a
   machine shared with other jobs disturbs least (a descheduled process uses no CPU time).
 
-sequences/s = files per round (`extra_info["sequences"]`) / round time. The files are the
-embedded Argoverse 1.1 train split (200 generated sequences) and, where present, the five real
-sequences of the official forecasting sample. Every reader here is single-threaded (ours reads
-with pyarrow's threads off). `test_reader_goal` checks issue 11's goal (at least 1,000
-sequences per CPU-second and 10x the issue-time reader) in CPU time over interleaved rounds.
-The slower readers take seconds a round and skip themselves when benchmarks are disabled.
+sequences/s = files per round (`extra_info["sequences"]`) / round time. A round reads the
+split as `DatasetAdapter.__iter__` does (what eval, sets build and the sample cache's first read
+run). The splits: the embedded Argoverse 1.1 train split (200 generated sequences); the five
+real sequences of the official forecasting sample, as they are (one batch of 5); and those five
+copied 40 times under new names (`real-x40`, 200 files: a real split's batches are full, as in
+the issue's 3,900 real CSVs). Every reader here is single-threaded (pyarrow's threads are off).
+`test_reader_goal` checks issue 11's goal (at least 1,000 sequences per CPU-second and 10x the
+issue-time reader) in CPU time over interleaved rounds. The slower readers take seconds a round
+and skip themselves when benchmarks are disabled.
 """
 
 from __future__ import annotations
 
+import shutil
 import time
 
 import pytest
@@ -37,28 +43,43 @@ GOAL_SEQUENCES_PER_CPU_S = 1000.0
 GOAL_RATIO = 10.0
 
 
+REAL_SAMPLE = SHARED_DATA / "argoverse1" / "forecasting_sample"
+REAL_COPIES = 40
+
+
 def _read_all(adapter) -> int:
+    """Every sample of the split, read as a split is (in batches, for this reader)."""
+    return sum(1 for _ in adapter)
+
+
+def _read_file_by_file(adapter) -> int:
     return sum(1 for sid in adapter.scene_ids() for _ in adapter.iter_scene(sid))
 
 
-@pytest.fixture(scope="module", params=["embedded", "real"])
-def root(request, embedded_root):
+@pytest.fixture(scope="module", params=["embedded", "real", "real-x40"])
+def root(request, embedded_root, tmp_path_factory):
     if request.param == "embedded":
         return embedded_root / "argoverse1", "train"
-    root = SHARED_DATA / "argoverse1" / "forecasting_sample"
-    if not root.is_dir():
-        pytest.skip(f"real data not available at {root}")
-    return root, None
+    if not REAL_SAMPLE.is_dir():
+        pytest.skip(f"real data not available at {REAL_SAMPLE}")
+    if request.param == "real":
+        return REAL_SAMPLE, None
+    copies = tmp_path_factory.mktemp("argoverse1-real-x40")
+    (copies / "data").mkdir()
+    for k in range(REAL_COPIES):
+        for csv in sorted((REAL_SAMPLE / "data").glob("*.csv")):
+            shutil.copyfile(csv, copies / "data" / f"{k}{csv.name}")
+    return copies, None
 
 
-def _run(benchmark, adapter, *, slow: bool = False) -> None:
+def _run(benchmark, adapter, *, slow: bool = False, read=_read_all) -> None:
     """One round reads every file once; a slow reader gets 3 rounds (seconds each), not 5+."""
     n = len(adapter.scene_ids())
     benchmark.extra_info["sequences"] = n
     if slow:
-        assert benchmark.pedantic(_read_all, args=(adapter,), rounds=3, warmup_rounds=0) == n
+        assert benchmark.pedantic(read, args=(adapter,), rounds=3, warmup_rounds=0) == n
     else:
-        assert benchmark(_read_all, adapter) == n
+        assert benchmark(read, adapter) == n
 
 
 @pytest.mark.parametrize("clock", CLOCKS)
@@ -67,11 +88,16 @@ def test_reader(benchmark, root, clock):
 
 
 @pytest.mark.parametrize("clock", CLOCKS)
+def test_reader_file_by_file(benchmark, root, clock):
+    _run(benchmark, av1.Argoverse1Adapter(*root), read=_read_file_by_file)
+
+
+@pytest.mark.parametrize("clock", CLOCKS)
 def test_pandas_path_reference(benchmark, root, clock, monkeypatch, request):
     if benchmarks_disabled(request.config):
         pytest.skip("benchmarks disabled (seconds a round)")
     monkeypatch.setattr(av1, "_read_with_pyarrow", lambda path: None)
-    _run(benchmark, av1.Argoverse1Adapter(*root), slow=True)
+    _run(benchmark, av1.Argoverse1Adapter(*root), slow=True, read=_read_file_by_file)
 
 
 @pytest.mark.parametrize("clock", CLOCKS)
