@@ -282,6 +282,7 @@ class Argoverse1Adapter(DatasetAdapter):
 
     name = "argoverse1"
     splits = ("train", "val", "test_obs", "sample")
+    pool_chunk_scenes = BATCH_FILES  # a `--workers` task is one batch
 
     def __init__(self, dataroot: Path | str, split: str | None = None, protocol: Protocol = ARGOVERSE1) -> None:
         self._protocol = protocol

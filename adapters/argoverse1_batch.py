@@ -20,6 +20,7 @@ mixing good files with every kind of damaged one).
 from __future__ import annotations
 
 import functools
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final
@@ -108,12 +109,12 @@ def _parse(datas: list[bytes]) -> Any:
     from adapters.argoverse1 import _arrow_csv
 
     arrow = _arrow_csv()
-    body = HEADER + _BOUNDARY.join([memoryview(d)[len(HEADER) :] for d in datas])
+    body = _joined(datas)
     # one block for the whole batch: one dictionary, no chunks to unify
     read_options = arrow.csv.ReadOptions(use_threads=False, block_size=len(body) + 1)
     try:
         table = arrow.csv.open_csv(
-            arrow.pa.BufferReader(body),
+            arrow.pa.BufferReader(arrow.pa.py_buffer(body)),
             read_options=read_options,
             parse_options=arrow.csv.ParseOptions(quote_char=False),
             convert_options=_convert_options(),
@@ -125,6 +126,32 @@ def _parse(datas: list[bytes]) -> Any:
     if table.column(0).num_chunks != 1:
         table = table.unify_dictionaries().combine_chunks()
     return table
+
+
+_scratch = threading.local()
+
+
+def _joined(datas: list[bytes]) -> memoryview:
+    """`HEADER`, then the files' rows with `_BOUNDARY` between files, written into this thread's
+    scratch buffer (kept between batches and grown as needed: a fresh buffer of a batch's size
+    costs a page fault every 4 KB, about a tenth of the parse). Valid until the next call; the
+    table pyarrow parses from it holds copies of the values, not views of the bytes."""
+    size = len(HEADER) + sum(len(d) - len(HEADER) for d in datas) + len(_BOUNDARY) * (len(datas) - 1)
+    buffer: bytearray | None = getattr(_scratch, "buffer", None)
+    if buffer is None or len(buffer) < size:
+        buffer = bytearray(max(size, 2 * len(buffer) if buffer is not None else size))
+        _scratch.buffer = buffer
+    view = memoryview(buffer)
+    view[: len(HEADER)] = HEADER
+    at = len(HEADER)
+    for i, data in enumerate(datas):
+        if i:
+            view[at : at + len(_BOUNDARY)] = _BOUNDARY
+            at += len(_BOUNDARY)
+        rows = len(data) - len(HEADER)
+        view[at : at + rows] = memoryview(data)[len(HEADER) :]
+        at += rows
+    return view[:at]
 
 
 @functools.cache

@@ -49,7 +49,8 @@ class DatasetAdapter(abc.ABC):
     """Reads one split of one dataset, lazily and in a deterministic order.
 
     Subclasses set `name`, `splits` and `protocol`, and implement `scene_ids`,
-    `iter_scene` and `load_map`.
+    `iter_scene` and `load_map`; one that reads several scenes faster together overrides
+    `read_scenes` (and sets `pool_chunk_scenes` to the scenes it reads at once).
 
     Bad coordinates (NaN, infinity, beyond `MAX_ABS_COORD_M`): in a track the protocol scores
     or conditions on (the predicted agent's history and future) they are an error naming the
@@ -59,6 +60,7 @@ class DatasetAdapter(abc.ABC):
 
     name: str = ""
     splits: tuple[str, ...] = ()
+    pool_chunk_scenes: int = 32  # scenes per `--workers` task: amortises the round trip and the packing
 
     def __init__(self, dataroot: Path | str, split: str | None = None) -> None:
         self.dataroot = Path(dataroot).expanduser()
@@ -243,7 +245,7 @@ class DatasetAdapter(abc.ABC):
     def _parse(self, workers: int) -> Iterator[Sample]:
         """The split's samples from its files, in one process or a pool of `workers`.
 
-        The pool reads tasks of `POOL_CHUNK_SCENES` consecutive scenes, at most
+        The pool reads tasks of `pool_chunk_scenes` consecutive scenes, at most
         `POOL_TASKS_IN_FLIGHT` per worker ahead of the consumer (so memory stays bounded when
         the consumer is the slower side, as when rasterising), and hands each task's samples
         back as a few stacked arrays (`PackedSamples`) rather than a pickle of every Sample.
@@ -256,7 +258,8 @@ class DatasetAdapter(abc.ABC):
         from concurrent.futures import Future, ProcessPoolExecutor
 
         scene_ids = self.scene_ids()
-        chunks = [scene_ids[i : i + POOL_CHUNK_SCENES] for i in range(0, len(scene_ids), POOL_CHUNK_SCENES)]
+        step = self.pool_chunk_scenes
+        chunks = [scene_ids[i : i + step] for i in range(0, len(scene_ids), step)]
         global _POOL_ADAPTER
         _POOL_ADAPTER = self
         empty = True
@@ -353,7 +356,6 @@ class DatasetAdapter(abc.ABC):
 
 
 SAMPLE_CACHE_ENV = "TRAJSET_BENCH_SAMPLE_CACHE"
-POOL_CHUNK_SCENES = 32  # scenes per task: amortises the pool's round trip and the packing
 POOL_TASKS_IN_FLIGHT = 4  # tasks per worker read ahead of the consumer: bounds the memory in transit
 _POOL_ADAPTER: DatasetAdapter | None = None  # the adapter a forked reader works for
 

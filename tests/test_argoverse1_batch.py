@@ -275,3 +275,16 @@ def test_reading_a_split_raises_the_first_bad_files_error_after_the_samples_befo
     first_bad = next(sid for sid in adapter.scene_ids() if isinstance(_alone(adapter, [sid])[0], tuple))
     assert seen == adapter.scene_ids()[: adapter.scene_ids().index(first_bad)]
     assert f"{first_bad}.csv" in str(caught.value)
+
+
+def test_a_parsed_batch_keeps_nothing_of_the_reused_scratch_buffer(embedded_root):
+    """`_parse` writes each batch into one buffer kept between batches: the table it returns
+    (and so every Sample) must not change when the buffer is overwritten."""
+    from adapters import argoverse1_batch as batch
+
+    files = sorted((embedded_root / "argoverse1" / "val" / "data").glob("*.csv"))[:3]
+    table = batch._parse([f.read_bytes() for f in files])
+    before = table.to_pydict()
+    scratch = batch._scratch.buffer
+    scratch[:] = b"9" * len(scratch)
+    assert table.to_pydict() == before
