@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import platform
 import subprocess
 from functools import cache
 from importlib import metadata
@@ -72,6 +73,23 @@ def package_versions() -> dict[str, str | None]:
         except metadata.PackageNotFoundError:
             out[name] = None
     return out
+
+
+@cache
+def cpu_family() -> str:
+    """The CPU's vendor as the kernel reports it (`GenuineIntel`, `AuthenticAMD`, ...), or the
+    machine type where /proc/cpuinfo is absent. torch's CPU kernels round differently on
+    different vendors' CPUs, so trained numbers are reproducible per CPU family, not across
+    families (`bench.tables.golden_csv`)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        text = ""
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "vendor_id" and value.strip():
+            return "".join(c for c in value.strip() if c.isalnum())
+    return platform.machine() or "unknown"
 
 
 def provenance() -> dict[str, Any]:

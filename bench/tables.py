@@ -141,6 +141,15 @@ _MAIN_METRICS: Final = (
 _BASELINE_TOL: Final = 1e-3
 _LEARNED_TOL_M: Final = 0.05
 _LEARNED_TOL_RATE: Final = 0.03
+# Across CPU families torch's kernels round differently and the short embedded trainings
+# drift apart: on the main table, an AMD EPYC's learned cells differed from the Intel Xeon
+# golden's by up to 1.06 m (minFDE1), 0.49 m (minADE1) and 0.06 (MR5_2m). A golden of another
+# family is checked with twice those, which still catches a broken model, not a drift.
+CROSS_CPU_LEARNED_TOL_M: Final = 2.0
+CROSS_CPU_LEARNED_TOL_RATE: Final = 0.12
+# The CPU family the plain goldens (`<name>.csv`) were computed on; a golden computed on
+# another family is `<name>.<family>.csv` beside it.
+GOLDEN_CPU_FAMILY: Final = "GenuineIntel"
 
 MAIN: Final = TableSpec(
     name="table_main",
@@ -523,20 +532,51 @@ GOLDEN_KEY: Final = (
 )  # set_param keeps rows of one label apart (WCE at tau 2 / 3 / 1000)
 
 
+def golden_csv(folder: Path, name: str, family: str) -> tuple[Path, bool]:
+    """The golden copy of table `name` in `folder` for CPUs of `family`
+    (`bench.provenance.cpu_family`), and whether it was computed on that family: the family's
+    own `<name>.<family>.csv` when there is one, else the plain `<name>.csv` (computed on
+    `GOLDEN_CPU_FAMILY`)."""
+    own = folder / f"{name}.{family}.csv"
+    if own.is_file():
+        return own, True
+    return folder / f"{name}.csv", family == GOLDEN_CPU_FAMILY
+
+
+def golden_to_write(folder: Path, name: str, family: str) -> Path:
+    """Where `TRAJSET_ACCEPT_GOLDEN=1` writes table `name` computed on a CPU of `family`."""
+    return folder / (f"{name}.csv" if family == GOLDEN_CPU_FAMILY else f"{name}.{family}.csv")
+
+
 def compare_to_golden(
-    computed: Sequence[dict[str, str]], golden: Sequence[dict[str, str]], spec: TableSpec
+    computed: Sequence[dict[str, str]], golden: Sequence[dict[str, str]], spec: TableSpec, *, same_cpu: bool = True
 ) -> list[str]:
-    """Differences beyond the spec's tolerances, one line each (empty when they agree)."""
+    """Differences beyond the spec's tolerances, one line each (empty when they agree).
+    `same_cpu` False (a golden computed on another CPU family) widens the learned rows'
+    tolerances to `CROSS_CPU_LEARNED_TOL_M` / `_RATE`."""
     from bench.core.registry import LEARNED
 
     gold = {tuple(r[k] for k in GOLDEN_KEY): r for r in golden}
+    learned_tolerance = spec.learned_tolerance
+    if not same_cpu:
+        learned_tolerance = tuple(
+            (
+                col,
+                tol
+                if tol == 0.0
+                else CROSS_CPU_LEARNED_TOL_RATE
+                if col.startswith(("MR", "DAC"))
+                else CROSS_CPU_LEARNED_TOL_M,
+            )
+            for col, tol in spec.learned_tolerance
+        )
     problems = []
     for row in computed:
         k = tuple(row[c] for c in GOLDEN_KEY)
         if k not in gold:
             problems.append(f"{k}: not in the golden CSV")
             continue
-        tolerances = spec.learned_tolerance if row["method"] in LEARNED else spec.tolerance
+        tolerances = learned_tolerance if row["method"] in LEARNED else spec.tolerance
         for col, tol in tolerances:
             a, b = row.get(col, ""), gold[k].get(col, "")
             if a == b:

@@ -4,7 +4,10 @@
 through the run store) into $TABLE_MAIN_CSV and runs this test on it. Without that
 variable (the default suite) only the baseline rows are computed here and compared with
 their golden rows; the learned rows need minutes of training. The golden copy is
-results/embedded/table_main.csv; TRAJSET_ACCEPT_GOLDEN=1 rewrites it (never a test).
+results/embedded/table_main.csv, computed on Intel Xeon CPUs; a copy computed on another CPU
+family sits beside it as table_main.<family>.csv (`bench.tables.golden_csv`): trained numbers
+are reproducible per CPU family, and a golden of another family is checked with the wider
+cross-CPU tolerances. TRAJSET_ACCEPT_GOLDEN=1 rewrites this family's copy (never a test).
 """
 
 import csv
@@ -13,6 +16,7 @@ import os
 from pathlib import Path
 
 from bench.core.registry import LEARNED
+from bench.provenance import cpu_family
 from bench.tables import (
     MAIN,
     RESULTS_DIR,
@@ -20,12 +24,14 @@ from bench.tables import (
     compare_to_golden,
     compare_to_paper,
     format_rows,
+    golden_csv,
+    golden_to_write,
     read_csv,
     read_paper_cells,
     write_atomic,
 )
 
-GOLDEN = RESULTS_DIR / "embedded" / "table_main.csv"
+GOLDEN = RESULTS_DIR / "embedded" / "table_main.csv"  # the plain copy (Intel Xeon), which every other test reads
 BASELINES = [r for r in MAIN.rows if r.method not in LEARNED]
 
 
@@ -39,14 +45,19 @@ def computed_rows():
 
 def test_main_table_matches_golden(embedded_root):
     rows, whole = computed_rows()
+    folder, family = RESULTS_DIR / "embedded", cpu_family()
     if whole and os.environ.get("TRAJSET_ACCEPT_GOLDEN") == "1":
         metrics = [c for c, _ in MAIN.metrics]
-        write_atomic(GOLDEN, format_rows(MAIN, [{**r, **{c: float(r[c]) for c in metrics}} for r in rows]))
-    golden = read_csv(GOLDEN)
+        write_atomic(
+            golden_to_write(folder, MAIN.name, family),
+            format_rows(MAIN, [{**r, **{c: float(r[c]) for c in metrics}} for r in rows]),
+        )
+    path, same_cpu = golden_csv(folder, MAIN.name, family)
+    golden = read_csv(path)
     if not whole:
         golden = [r for r in golden if r["method"] not in LEARNED]
-    problems = compare_to_golden(rows, golden, MAIN)
-    assert not problems, "\n".join(problems)
+    problems = compare_to_golden(rows, golden, MAIN, same_cpu=same_cpu)
+    assert not problems, f"against {path.name} (this CPU: {family}):\n" + "\n".join(problems)
     labels = {r.label for r in (MAIN.rows if whole else BASELINES)}
     assert {r["label"] for r in rows} == labels
     assert all(r["source"] == "computed by trajset-bench" for r in rows)
@@ -108,3 +119,44 @@ def test_compare_to_paper_is_cell_by_cell():
     assert any("CoverNet (eps = 1 m)" in p and "paper 1.750" in p for p in problems)
     assert any("MultiPath (16 anchors)" in p for p in problems) and any("MultiPath (64 anchors)" in p for p in problems)
     assert compare_to_paper([{**r, "data": "embedded"} for r in rows], MAIN) == []
+
+
+def test_each_cpu_familys_golden_agrees_with_the_plain_one():
+    """A family's copy has the same rows, the same baseline cells (deterministic numpy) and
+    learned cells within the cross-CPU tolerances of the plain (Intel Xeon) golden."""
+    plain = read_csv(GOLDEN)
+    copies = sorted(GOLDEN.parent.glob("table_main.*.csv"))
+    assert copies  # the AMD EPYC copy
+    for copy in copies:
+        assert not compare_to_golden(read_csv(copy), plain, MAIN, same_cpu=False), copy.name
+
+
+def test_the_golden_for_a_cpu_family(tmp_path):
+    (tmp_path / "table_main.csv").write_text("plain")
+    (tmp_path / "table_main.AuthenticAMD.csv").write_text("amd")
+    assert golden_csv(tmp_path, "table_main", "GenuineIntel") == (tmp_path / "table_main.csv", True)
+    assert golden_csv(tmp_path, "table_main", "AuthenticAMD") == (tmp_path / "table_main.AuthenticAMD.csv", True)
+    assert golden_csv(tmp_path, "table_main", "HygonGenuine") == (tmp_path / "table_main.csv", False)
+    assert golden_to_write(tmp_path, "table_main", "GenuineIntel") == tmp_path / "table_main.csv"
+    assert golden_to_write(tmp_path, "table_main", "HygonGenuine") == tmp_path / "table_main.HygonGenuine.csv"
+    assert cpu_family() and cpu_family().isalnum()
+
+
+def test_a_golden_of_another_cpu_family_widens_only_the_learned_tolerances():
+    golden = [r for r in read_csv(GOLDEN) if r["dataset"] == "argoverse1"]
+    learned = next(i for i, r in enumerate(golden) if r["method"] in LEARNED)
+    baseline = next(i for i, r in enumerate(golden) if r["method"] not in LEARNED)
+
+    def shifted(i: int, column: str, by: float) -> list[dict[str, str]]:
+        rows = [dict(r) for r in golden]
+        rows[i][column] = f"{float(rows[i][column]) + by:.4f}"
+        return rows
+
+    drift = shifted(learned, "minFDE1", 1.0)
+    assert compare_to_golden(drift, golden, MAIN) and not compare_to_golden(drift, golden, MAIN, same_cpu=False)
+    broken = shifted(learned, "minFDE1", 3.0)
+    assert compare_to_golden(broken, golden, MAIN, same_cpu=False)
+    rate = shifted(learned, "MR5_2m", 0.2)
+    assert compare_to_golden(rate, golden, MAIN, same_cpu=False)
+    moved = shifted(baseline, "minADE1", 0.01)
+    assert compare_to_golden(moved, golden, MAIN, same_cpu=False)

@@ -12,12 +12,14 @@ from pathlib import Path
 import pytest
 
 from bench.core.registry import LEARNED, METHODS
+from bench.provenance import cpu_family
 from bench.tables import (
     RESULTS_DIR,
     TABLES,
     build_table,
     compare_to_golden,
     format_rows,
+    golden_csv,
     read_csv,
     read_paper_cells,
     row_config,
@@ -74,8 +76,9 @@ def test_table_matches_golden(name, embedded_root):
     else:
         text = format_rows(spec, build_table(spec, spec.default_datasets, {}, {}))
         rows = list(csv.DictReader(io.StringIO(text)))
-    problems = compare_to_golden(rows, read_csv(RESULTS_DIR / "embedded" / f"{spec.name}.csv"), spec)
-    assert not problems, "\n".join(problems)
+    golden, same_cpu = golden_csv(RESULTS_DIR / "embedded", spec.name, cpu_family())
+    problems = compare_to_golden(rows, read_csv(golden), spec, same_cpu=same_cpu)
+    assert not problems, f"against {golden.name} (this CPU: {cpu_family()}):\n" + "\n".join(problems)
 
 
 def test_golden_rows_of_one_label_are_kept_apart_by_their_set_parameter():
