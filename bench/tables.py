@@ -124,9 +124,14 @@ def _multipath(size: int | None = None, eps: float | None = None) -> Row:
     return Row(label, "multipath", (("set_size", size), ("set_epsilon_m", eps)), tag)
 
 
+def _is_rate(column: str) -> bool:
+    """Whether a CSV column is a rate (miss rates, DAC) rather than a distance in metres."""
+    return column.startswith(("MR", "DAC"))
+
+
 def _tolerances(columns: Sequence[str], metres: float, rate: float) -> tuple[tuple[str, float], ...]:
     """Per-column tolerances: `rate` for miss rates and DAC, `metres` for the rest; exact counts."""
-    return (*((c, rate if c.startswith(("MR", "DAC")) else metres) for c in columns), ("samples", 0.0))
+    return (*((c, rate if _is_rate(c) else metres) for c in columns), ("samples", 0.0))
 
 
 _MAIN_METRICS: Final = (
@@ -266,7 +271,7 @@ PAPER_TOLERANCE_RATE: Final = 0.02
 
 def paper_tolerance(column: str) -> float:
     """The reproduction tolerance of a CSV column: rates and DAC vs. metres."""
-    return PAPER_TOLERANCE_RATE if column.startswith(("MR", "DAC")) else PAPER_TOLERANCE_M
+    return PAPER_TOLERANCE_RATE if _is_rate(column) else PAPER_TOLERANCE_M
 
 
 COLUMNS: Final = ("table", "label", "method", "dataset", "split", "protocol", "data", "flavour", "seed", "samples")
@@ -532,20 +537,20 @@ GOLDEN_KEY: Final = (
 )  # set_param keeps rows of one label apart (WCE at tau 2 / 3 / 1000)
 
 
-def golden_csv(folder: Path, name: str, family: str) -> tuple[Path, bool]:
-    """The golden copy of table `name` in `folder` for CPUs of `family`
-    (`bench.provenance.cpu_family`), and whether it was computed on that family: the family's
-    own `<name>.<family>.csv` when there is one, else the plain `<name>.csv` (computed on
-    `GOLDEN_CPU_FAMILY`)."""
-    own = folder / f"{name}.{family}.csv"
-    if own.is_file():
-        return own, True
-    return folder / f"{name}.csv", family == GOLDEN_CPU_FAMILY
-
-
 def golden_to_write(folder: Path, name: str, family: str) -> Path:
     """Where `TRAJSET_ACCEPT_GOLDEN=1` writes table `name` computed on a CPU of `family`."""
     return folder / (f"{name}.csv" if family == GOLDEN_CPU_FAMILY else f"{name}.{family}.csv")
+
+
+def golden_csv(folder: Path, name: str, family: str) -> tuple[Path, bool]:
+    """The golden copy of table `name` in `folder` for CPUs of `family`
+    (`bench.provenance.cpu_family`), and whether it was computed on that family: the family's
+    own copy (`golden_to_write`: the plain `<name>.csv` for `GOLDEN_CPU_FAMILY`, else
+    `<name>.<family>.csv`) when there is one, else the plain one."""
+    own = golden_to_write(folder, name, family)
+    if own.is_file():
+        return own, True
+    return folder / f"{name}.csv", False
 
 
 def compare_to_golden(
@@ -558,18 +563,9 @@ def compare_to_golden(
 
     gold = {tuple(r[k] for k in GOLDEN_KEY): r for r in golden}
     learned_tolerance = spec.learned_tolerance
-    if not same_cpu:
-        learned_tolerance = tuple(
-            (
-                col,
-                tol
-                if tol == 0.0
-                else CROSS_CPU_LEARNED_TOL_RATE
-                if col.startswith(("MR", "DAC"))
-                else CROSS_CPU_LEARNED_TOL_M,
-            )
-            for col, tol in spec.learned_tolerance
-        )
+    if not same_cpu:  # the exact columns (counts, set sizes) stay exact
+        wide = {True: CROSS_CPU_LEARNED_TOL_RATE, False: CROSS_CPU_LEARNED_TOL_M}
+        learned_tolerance = tuple((col, wide[_is_rate(col)] if tol else tol) for col, tol in learned_tolerance)
     problems = []
     for row in computed:
         k = tuple(row[c] for c in GOLDEN_KEY)
