@@ -22,7 +22,7 @@ from typing import Any, Final
 import numpy as np
 import pandas as pd
 
-from adapters.argoverse1_batch import GriddedSequence
+from adapters.argoverse1_batch import COLUMNS, GriddedSequence, one_frame_velocity, read_batch
 from adapters.base import DatasetAdapter
 from adapters.readers import require_file
 from bench.core.drivable import DrivableRaster
@@ -33,7 +33,6 @@ from bench.core.schema import MapGeometry, MapRef, Sample
 from bench.core.typing import NDArrayAny, NDArrayBool, NDArrayFloat, NDArrayInt
 from bench.core.validate import MAX_ABS_COORD_M, bad_coordinate_rows, check_coordinates
 
-COLUMNS: Final = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
 IMPUTED_SIZE_M: Final = np.array([4.5, 2.0])
 CITIES: Final = ("PIT", "MIA")
 
@@ -348,8 +347,6 @@ class Argoverse1Adapter(DatasetAdapter):
         """Each scene's sample, as `iter_scene` gives it, from batches of files parsed and gridded
         together (`adapters.argoverse1_batch`); a file the batch cannot read is read alone, in its
         turn, and its error raised there."""
-        from adapters.argoverse1_batch import read_batch
-
         cities = CITIES if self.map_dir is not None else None
         chunk: list[str] = []
         datas: list[bytes] = []
@@ -435,9 +432,6 @@ class Argoverse1Adapter(DatasetAdapter):
         others = np.flatnonzero(seen)
         tracks = np.concatenate(([agent], others))
         track_xy = grid[tracks, :h]
-        hist_xy = track_xy[0]
-        velocity = np.zeros((h, 2))
-        velocity[1:] = (hist_xy[1:] - hist_xy[:-1]) * p.hz
         other_ids = others.tolist()
         return GriddedSequence(
             agent_id=seq.track_ids[agent],
@@ -446,7 +440,7 @@ class Argoverse1Adapter(DatasetAdapter):
             track_xy=track_xy,
             track_valid=valid_h[tracks],
             track_heading=headings_from_positions_batch(track_xy, valid_h[tracks], p.stride_steps),
-            history_velocity=velocity,
+            history_velocity=one_frame_velocity(track_xy[0], p.hz),
             future_xy=grid[agent, h:needed],
             future_valid=avalid[h:needed],
             neighbour_ids=tuple(map(seq.track_ids.__getitem__, other_ids)),

@@ -32,7 +32,16 @@ from bench.core.protocols import Protocol
 from bench.core.typing import NDArrayBool, NDArrayFloat
 from bench.core.validate import MAX_ABS_COORD_M
 
-HEADER: Final = b"TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n"
+COLUMNS: Final = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")  # a sequence CSV's, in order
+HEADER: Final = (",".join(COLUMNS) + "\n").encode()
+
+
+def one_frame_velocity(xy: NDArrayFloat, hz: float) -> NDArrayFloat:
+    """(..., H, 2) velocities, m/s: each frame's difference from the one before, times the rate
+    `hz`; 0 at the first frame."""
+    velocity = np.zeros_like(xy)
+    velocity[..., 1:, :] = (xy[..., 1:, :] - xy[..., :-1, :]) * hz
+    return velocity
 
 
 @dataclass(frozen=True)
@@ -289,9 +298,7 @@ def _grid(table: Any, n_files: int, protocol: Protocol, cities: tuple[str, ...] 
     offsets = np.concatenate(([0], np.cumsum(np.bincount(track_file[picked], minlength=n_files)))).tolist()
 
     agents_ok = agent[ok_file]
-    hist = grid[agents_ok, :h]
-    velocity = np.zeros_like(hist)
-    velocity[:, 1:] = (hist[:, 1:] - hist[:, :-1]) * protocol.hz
+    velocity = one_frame_velocity(grid[agents_ok, :h], protocol.hz)
     future_xy = grid[agents_ok, h:needed]
     future_valid = valid[agents_ok, h:needed]
     present_time = timestamp[time_first_row[first_time[ok_file] + h - 1]].tolist()
