@@ -81,6 +81,42 @@ def _float_in(
 
 SEED = _int_at_least(0)
 POSITIVE_INT = _int_at_least(1)
+# More processes than this only thrash: a pool over scenes or runs gains nothing past the
+# CPUs it may use, and 64 bounds the fork count on a many-core host.
+MAX_PROCESSES = 64
+
+
+def max_processes() -> int:
+    """The most worker processes an option may ask for: the CPUs this process may run on,
+    at most `MAX_PROCESSES`."""
+    return max(1, min(MAX_PROCESSES, len(os.sched_getaffinity(0))))
+
+
+# `--jobs auto`: one training process per CPU, at most this many (each holds about 1.2 GB on
+# the embedded profile, measured: 8 fit a 16 GB laptop).
+AUTO_JOBS = 8
+
+
+def _jobs(text: str) -> int:
+    """An argparse type: `auto` (one per CPU, at most `AUTO_JOBS`) or a process count."""
+    return min(AUTO_JOBS, max_processes()) if text == "auto" else _process_count(text)
+
+
+def _loader_workers(text: str) -> int:
+    """An argparse type: DataLoader workers, 0 (load in the training process) to `max_processes()`."""
+    return 0 if SEED(text) == 0 else _process_count(text)
+
+
+def _process_count(text: str) -> int:
+    """An argparse type: a process count from 1 to `max_processes()`."""
+    value = POSITIVE_INT(text)
+    if value > max_processes():
+        raise argparse.ArgumentTypeError(
+            f"{value} processes: at most {max_processes()} here (the CPUs this process may use, at most {MAX_PROCESSES})"
+        )
+    return value
+
+
 METRES = _float_in(0.0, 1e6, unit=" m")
 FRACTION = _float_in(0.0, 1.0)
 
@@ -106,9 +142,10 @@ def _add_dataset_options(p: argparse.ArgumentParser, required: bool = True) -> N
 def _add_workers_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--workers",
-        type=_int_at_least(1),
+        type=_process_count,
         default=1,
-        help="processes reading the split (a pool over scenes, in the same deterministic order; default 1)",
+        help="processes reading the split (a pool over scenes, in the same deterministic order; default 1, "
+        "at most the CPU count and 64)",
     )
 
 
@@ -490,6 +527,7 @@ def cmd_figure(args: argparse.Namespace) -> int:
         dataset=dataset,
         dataroot=root,
         split=split,
+        jobs=args.jobs,
     )
     csv_path, png_path = write_figure(result, out)
     if spec.kind != "sets":  # the sets' long form is thousands of lines
@@ -592,6 +630,7 @@ def cmd_table(args: argparse.Namespace) -> int:
         rows=rows_wanted,
         workers=args.workers,
         overrides=args.override,
+        jobs=args.jobs,
     )
     errors = per_sample.from_records(spec, rows)
     text = per_sample.add_interval_columns(spec, format_rows(spec, rows), errors)
@@ -845,7 +884,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--val", type=_int_at_least(0), default=None, help="with --dataset: val sequences")
     gen.add_argument(
         "--workers",
-        type=_int_at_least(1),
+        type=_process_count,
         default=1,
         help="with --dataset: processes simulating and writing episodes (the same bytes for any number; default 1)",
     )
@@ -940,7 +979,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
     tr.add_argument("--epochs", type=POSITIVE_INT, default=None, help="override the number of epochs")
     tr.add_argument("--seed", type=SEED, default=None, help="override the seed")
-    tr.add_argument("--workers", type=_int_at_least(0), default=None, help="DataLoader worker processes")
+    tr.add_argument(
+        "--workers", type=_loader_workers, default=None, help="DataLoader worker processes (0 to max CPUs, at most 64)"
+    )
     tr.add_argument(
         "--inputs",
         choices=get_args(InputsMode),
@@ -1135,7 +1176,7 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument(
         "--tolerances",
         action="store_true",
-        help="print each learned cell's tolerance from the table's golden (mean +- max(3 std, floor)) "
+        help="print each learned cell's tolerance from the table's golden (mean +- max(4 std, floor)) "
         "and the adjacent rows that lie inside the seed spread, then exit",
     )
     table.add_argument(
@@ -1148,6 +1189,15 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. epochs=20 or shuffle_targets=true (the broken-method control)",
     )
     _add_workers_option(table)
+    table.add_argument(
+        "--jobs",
+        type=_jobs,
+        default=1,
+        metavar="N|auto",
+        help=f"learned runs the store lacks train N at once, each on CPUs/N threads (default 1; auto: one "
+        f"per CPU, at most {AUTO_JOBS}; for the CPU profiles, keep 1 on one GPU); the numbers agree with "
+        "--jobs 1 to rounding (bit for bit on the machines measured)",
+    )
     table.set_defaults(func=cmd_table)
 
     from bench.cli_methods import add_parsers

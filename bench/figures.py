@@ -690,17 +690,29 @@ def build_figure(
     dataset: str | None = None,
     dataroot: str | None = None,
     split: str | None = None,
+    jobs: int = 1,
 ) -> FigureResult:
     """Compute a figure: train what it needs through the run store (`store`, else the
     default), at `seeds` (default the spec's), on `dataset` / `dataroot` / `split` (default:
-    the spec's, on the embedded dataset; `figure_on`)."""
+    the spec's, on the embedded dataset; `figure_on`). The runs the store lacks train first,
+    `jobs` at once (`bench.runs.ensure_runs`)."""
     from bench.datasets import data_id, open_dataset
+    from bench.runs import ensure_runs
 
     chosen = tuple(seeds) if seeds is not None else spec.seeds
     if not chosen:
         raise ValueError(f"{spec.name}: no seeds to train")
     spec = figure_on(spec, dataset, dataroot, split)
     data = FigureData(dataroot, data_id(open_dataset(spec.dataset, dataroot, spec.split), dataroot))
+    if spec.kind != "sets":  # the sets figure trains nothing; the qualitative one its first seed
+        trained = chosen[:1] if spec.kind == "qualitative" else chosen
+        pending = [
+            (figure_config(spec, variant, point, seed), dataroot)
+            for variant in spec.variants
+            for point in grid_points(spec)
+            for seed in trained
+        ]
+        ensure_runs(pending, store=store, jobs=jobs, progress=progress)
     return BUILDERS[spec.kind](spec, chosen, store, progress, data)
 
 

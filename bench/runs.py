@@ -16,6 +16,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Final
 
@@ -108,3 +110,49 @@ def ensure_run(
         )
         write_text_atomic(run.meta, dumps_strict(record, indent=1) + "\n")
     return run_dir
+
+
+def _train_in_worker(config: TrainConfig, dataroot: str | Path | None, store: Path | None, threads: int) -> str:
+    import torch
+
+    torch.set_num_threads(threads)
+    return str(ensure_run(config, dataroot, store=store))
+
+
+def ensure_runs(
+    pending: Sequence[tuple[TrainConfig, str | Path | None]],
+    *,
+    store: Path | None = None,
+    jobs: int = 1,
+    progress: bool = False,
+) -> None:
+    """Train every run of `pending` (config, dataroot) that the store lacks, `jobs` at once.
+
+    Each of the `jobs` processes (spawned, so no torch state is forked) trains on
+    cpus // jobs intra-op threads; the runs are independent folders of the store, so they
+    do not meet. Two runs of different thread counts agree to rounding only (ATen reduces in
+    another order), like runs on another CPU: within the golden tolerance, not bit for bit.
+    With `jobs` 1, or one run to train, they train here, one after the other (`ensure_run`).
+    """
+    by_folder = {run_dir_for(c, r, store): (c, r) for c, r in pending}
+    missing = [job for folder, job in by_folder.items() if not is_complete(folder)]
+    if jobs <= 1 or len(missing) <= 1:
+        for config, dataroot in missing:
+            ensure_run(config, dataroot, store=store, progress=progress)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    threads = max(1, len(os.sched_getaffinity(0)) // jobs)
+    workers = min(jobs, len(missing))
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_train_in_worker, c, r, store, threads) for c, r in missing]
+        try:
+            for done, future in enumerate(as_completed(futures), 1):
+                path = Path(future.result())
+                if progress:
+                    print(f"trained {path.name} ({done}/{len(missing)})", file=sys.stderr, flush=True)
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise

@@ -365,16 +365,19 @@ def build_table(
     rows: Sequence[Row] | None = None,
     workers: int = 1,
     overrides: Sequence[tuple[str, Any]] = (),
+    jobs: int = 1,
 ) -> list[dict[str, Any]]:
     """Compute every row of `spec` (or just `rows`) on each dataset; one dict per (row,
     dataset). Learned rows train through the run store (`bench.runs.ensure_run`), once per
     seed: `seeds` (default the spec's; `seed` is the one-seed shorthand); a multi-seed spec
     reports each metric's mean over them with its std, min and max (`metric_columns`).
     Baseline rows read their split with `workers` processes (the numbers do not depend on it);
-    `overrides` (config field, value) apply to every learned row's config (`row_config`)."""
+    `overrides` (config field, value) apply to every learned row's config (`row_config`).
+    The runs the store lacks train first, `jobs` at once (`bench.runs.ensure_runs`)."""
     from bench.core.registry import LEARNED
     from bench.datasets import data_id, open_dataset
     from bench.harness import evaluate_method
+    from bench.runs import ensure_runs
 
     if seed is not None and seeds is not None:
         raise ValueError("give seed or seeds, not both")
@@ -396,6 +399,14 @@ def build_table(
         root = dataroots.get(name)
         split = splits.get(name) or (block.embedded_split if root is None else block.real_split)
         adapters.append((name, root, open_dataset(name, root, split)))
+    pending = [
+        (learned_config(row, adapter, profile, s, overrides), root)
+        for _name, root, adapter in adapters
+        for row in (rows if rows is not None else spec.rows)
+        if row.method in LEARNED
+        for s in chosen
+    ]
+    ensure_runs(pending, store=store, jobs=jobs, progress=progress)
     out = []
     for _name, root, adapter in adapters:
         identity = data_id(adapter, root)
@@ -477,6 +488,14 @@ def seed_means(spec: TableSpec, per_seed: Sequence[dict[str, Any]]) -> dict[str,
     return out
 
 
+def learned_config(
+    row: Row, adapter: Any, profile: Profile, seed: int, overrides: Sequence[tuple[str, Any]] = ()
+) -> TrainConfig:
+    """The training config of a learned row's run on a block: the row's config for the
+    block's dataset, validated on the block's split."""
+    return replace(row_config(row, adapter.name, profile, seed, overrides), val_split=adapter.split)
+
+
 def _learned_metrics(
     spec: TableSpec,
     row: Row,
@@ -492,7 +511,7 @@ def _learned_metrics(
     from bench.runs import config_hash, ensure_run, run_key
     from bench.training import evaluate_run
 
-    config = replace(row_config(row, adapter.name, profile, seed, overrides), val_split=adapter.split)
+    config = learned_config(row, adapter, profile, seed, overrides)
     run_dir = ensure_run(config, root, store=store, progress=progress)
     result = evaluate_run(run_dir, flavour=spec.flavour, ks=spec.ks)
     metrics = result.as_dict()

@@ -111,3 +111,29 @@ def test_a_run_scores_through_the_harness_as_evaluate_run_does(config, embedded_
     assert bool(via_cache.diagnostics) == (config.method == "multipath")
     for key, value in via_cache.diagnostics.items():
         assert via_harness.diagnostics[key] == pytest.approx(value, abs=1e-6), key
+
+
+def test_runs_train_jobs_at_once_and_are_found_again(embedded_root, tmp_path, monkeypatch):
+    """`ensure_runs(jobs=2)` trains the missing runs in 2 spawned processes (a duplicate
+    once); the weights agree with a run trained here to rounding (other thread counts), and a
+    second call finds every run and trains nothing."""
+    import torch
+
+    import bench.runs
+    from bench.runs import ensure_runs
+
+    store = tmp_path / "runs"
+    configs = [replace(TINY, seed=s) for s in (0, 1)]
+    ensure_runs([(configs[0], None), (configs[1], None), (configs[0], None)], store=store, jobs=2)
+    runs = [run_dir_for(c, None, store) for c in configs]
+    assert all(is_complete(r) for r in runs)
+    assert [json.loads((r / "run.json").read_text())["seed"] for r in runs] == [0, 1]
+    here = ensure_run(configs[1], store=tmp_path / "here")
+    a, b = (torch.load(r / "final.pt", weights_only=True)["model"] for r in (runs[1], here))
+    assert a.keys() == b.keys() and all(torch.allclose(a[k], b[k], rtol=0, atol=1e-4) for k in a)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a complete run must not be trained again")
+
+    monkeypatch.setattr(bench.runs, "ensure_run", refuse)
+    ensure_runs([(c, None) for c in configs], store=store, jobs=2)

@@ -1,5 +1,9 @@
 """The training harness: determinism, resume after a kill mid-epoch, torchrun DDP with gloo
-(training and sharded evaluation equal a single process), and CLI errors."""
+(training and sharded evaluation equal a single process), and CLI errors.
+
+The torchrun and streamed-inputs tests start 5 to 7 processes each (about a minute each on
+2 cores) and are `slow`: `tox -e nightly` runs them (`pytest -m slow`); the default suite
+keeps the determinism and SIGKILL-resume test."""
 
 from __future__ import annotations
 
@@ -10,6 +14,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from tests.reliability.conftest import assert_user_error, run_cli
 
 torch = pytest.importorskip("torch")
 
@@ -38,13 +44,14 @@ def same_weights(a: dict, b: dict) -> bool:
 
 
 def test_same_seed_same_metrics_and_resume_after_kill(embedded_root, tmp_path):
+    """A run killed (SIGKILL) in the middle of its second epoch and resumed ends with the very
+    weights of an uninterrupted run of the same seed: the determinism check and the resume
+    check in one (an undeterministic loop would fail the equality too)."""
     cfg = config_file(tmp_path, "det", epochs=3, offroad_lambda=1.0)
-    a, b, killed = tmp_path / "a", tmp_path / "b", tmp_path / "killed"
+    a, killed = tmp_path / "a", tmp_path / "killed"
     cli(["train", "--config", str(cfg), "--out", str(a)])
-    cli(["train", "--config", str(cfg), "--out", str(b)])
-    assert same_weights(final_weights(a), final_weights(b))
-    metrics = [json.loads(cli(["eval", "--run", str(r), "--json"]).stdout) for r in (a, b)]
-    assert metrics[0] == metrics[1] and 0 <= metrics[0]["DAC_1"] <= 1
+    metrics = json.loads(cli(["eval", "--run", str(a), "--json"]).stdout)
+    assert 0 <= metrics["DAC_1"] <= 1
     assert (a / "plots" / "loss.png").is_file() and (a / "plots" / "dac_by_rank_val.png").is_file()
     # SIGKILL in the middle of the second epoch, then resume
     died = cli(["train", "--config", str(cfg), "--out", str(killed)], env={"TRAJSET_BENCH_KILL_AT": "1:3"}, check=False)
@@ -75,6 +82,7 @@ def torchrun(args, nproc=2):
     return subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env, check=True)
 
 
+@pytest.mark.slow
 def test_torchrun_gloo_matches_single_process(embedded_root, tmp_path):
     cfg = config_file(tmp_path, "ddp", epochs=2, method="multipath", set_epsilon_m=None, set_size=8)
     single, double = tmp_path / "single", tmp_path / "double"
@@ -92,31 +100,19 @@ def test_torchrun_gloo_matches_single_process(embedded_root, tmp_path):
     assert len(lines) == 1 and lines[0] == one
 
 
-def test_training_cli_errors(embedded_root, tmp_path):
-    bad = cli(["train", "--config", "no_such_config"], check=False)
-    assert bad.returncode == 2 and "named configs" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+def test_training_cli_errors(embedded_root, tmp_path, capsys):
+    """In this process (`run_cli`): each error is one line and exit 2, before any training."""
+    bad = run_cli(["train", "--config", "no_such_config"], capsys)
+    assert_user_error(bad, "named configs")
     (tmp_path / "broken.json").write_text('{"name": "x", "epoch": 3}')
-    bad = cli(["train", "--config", str(tmp_path / "broken.json")], check=False)
-    assert bad.returncode == 2 and "unknown config keys ['epoch']" in bad.stderr
-    bad = cli(["eval", "--run", str(tmp_path)], check=False)
-    assert bad.returncode == 2 and "not a finished run" in bad.stderr
-    bad = cli(
-        [
-            "train",
-            "--config",
-            "covernet_cpu",
-            "--dataset",
-            "argoverse1",
-            "--dataroot",
-            str(REPO.parent / "shared" / "data" / "argoverse1" / "forecasting_sample"),
-            "--out",
-            str(tmp_path / "nomap"),
-        ],
-        check=False,
-    )
-    assert bad.returncode == 2
+    assert_user_error(run_cli(["train", "--config", tmp_path / "broken.json"], capsys), "unknown config keys ['epoch']")
+    assert_user_error(run_cli(["eval", "--run", tmp_path], capsys), "not a finished run")
+    sample = REPO.parent / "shared" / "data" / "argoverse1" / "forecasting_sample"
+    nomap = ["train", "--config", "covernet_cpu", "--dataset", "argoverse1", "--dataroot", sample]
+    assert run_cli([*nomap, "--out", tmp_path / "nomap"], capsys).code == 2
 
 
+@pytest.mark.slow
 def test_streamed_inputs_train_the_cached_weights_and_resume(embedded_root, tmp_path):
     """A run whose items are drawn on the fly in 2 DataLoader workers (map-only pretraining,
     then training with the off-road loss) trains the very weights of the cached run, builds

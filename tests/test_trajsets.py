@@ -74,9 +74,10 @@ def test_greedy_hand_computed():
 
 
 def test_fixed_size_and_kmeans(futures):
-    idx, eps = fixed_size_cover(futures, 16, seed=0)
+    few = futures[:400]  # fixed_size_cover bisects over eps: a few hundred futures keep it quick
+    idx, eps = fixed_size_cover(few, 16, seed=0)
     assert idx.size == 16 and eps > 0
-    assert greedy_cover(futures, eps * 1.05, seed=0, max_size=17).size <= 17
+    assert greedy_cover(few, eps * 1.05, seed=0, max_size=17).size <= 17
     centres = kmeans_anchors(futures, 16, seed=0)
     assert centres.shape == (16, 30, 2) and np.array_equal(centres, kmeans_anchors(futures, 16, seed=0))
 
@@ -173,8 +174,9 @@ def test_both_pools_give_exact_distinct_deterministic_covers(futures, pool, eps)
 
 
 def test_default_pool_is_uncovered(futures):
+    few = futures[:400]  # fixed_size_cover bisects over eps: a few hundred futures keep it quick
     assert np.array_equal(greedy_cover(futures, 2.0, seed=1), greedy_cover(futures, 2.0, seed=1, pool="uncovered"))
-    assert fixed_size_cover(futures, 16, seed=0)[1] == fixed_size_cover(futures, 16, seed=0, pool="uncovered")[1]
+    assert fixed_size_cover(few, 16, seed=0)[1] == fixed_size_cover(few, 16, seed=0, pool="uncovered")[1]
 
 
 def offset_lines(offsets):
@@ -265,10 +267,11 @@ def test_greedy_cover_is_the_textbook_greedy(seed):
 
 
 def test_fixed_size_cover_with_textbook_pool(futures):
-    idx, eps = fixed_size_cover(futures, 16, seed=0, pool="all")
+    few = futures[:400]
+    idx, eps = fixed_size_cover(few, 16, seed=0, pool="all")
     assert idx.size == 16 and np.unique(idx).size == 16 and eps > 0
     # at a slightly larger radius the textbook cover needs no more than 16 picks
-    assert greedy_cover(futures, eps * 1.05, seed=0, max_size=17, pool="all").size <= 17
+    assert greedy_cover(few, eps * 1.05, seed=0, max_size=17, pool="all").size <= 17
 
 
 def test_unknown_pool_and_method_are_refused(futures):
