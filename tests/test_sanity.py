@@ -4,8 +4,9 @@ constant velocity, the off-road loss raises the DAC of the top-ranked modes, and
 MultiPath's residuals shrink as its anchor set grows. Nothing here is hard-coded: every
 number is trained and measured in the test.
 
-The last two train seven of the module's nine runs and are `slow`: `tox -e nightly` runs them,
-and `tox -e tables` checks the same two directions on the regenerated figure and table
+All three are `slow` (`tox -e nightly` runs them): CI checks the learned rows more tightly
+through `tox -e table_main` (every learned cell of the main table, trained, against its golden's
+seed spread), and `tox -e tables` checks the same two directions on the regenerated figure and table
 (tests/test_figures.py: `test_offroad_loss_raises_dac_on_the_regenerated_csv`, DAC over the
 ranks rises with lambda, seeds 0 1 2; `test_residuals_shrink_on_the_regenerated_csv`, residual
 l1 falls from 16 to 64 anchors and from eps 3 to eps 2, seeds 0 1 2)."""
@@ -49,6 +50,7 @@ def cv_minade5(embedded_root):
     return evaluate_method(open_dataset("argoverse1", None, "val"), "cv", dac="off").metrics["minADE_5"]
 
 
+@pytest.mark.slow
 def test_covernet_and_multipath_beat_constant_velocity(trained, cv_minade5):
     covernet = trained(method="covernet", seed=0)
     multipath = trained(method="multipath", set_epsilon_m=None, set_size=16, seed=0)
