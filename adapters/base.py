@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.core import sample_cache as sc
 from bench.core.drivable import DrivableRaster, fill_unobserved, offroad_modes, rasterize_drivable
 from bench.core.errors import BenchError, MissingDataError, UnknownNameError
 from bench.core.protocols import Protocol
@@ -209,17 +210,19 @@ class DatasetAdapter(abc.ABC):
         key = _cache_key(self.cache_identity())
         return key, sc.cache_root() / f"{self.name}-{self.split}-{key}"
 
-    def _through_cache(self, workers: int, key: str, folder: Path) -> Iterator[Sample]:
-        """The samples from the cache at `folder` when it is a complete cache of `key`, else
-        parsed from the files and written there as they go (kept only when the read ends)."""
+    def _through_cache(self, workers: int, key: str, folder: Path, trust_cache: bool = True) -> Iterator[Sample]:
+        """The samples from the cache at `folder` when it is a complete, intact cache of `key`
+        (`trust_cache`), else parsed from the files and written there as they go (kept only
+        when the read ends)."""
         from bench.core import sample_cache as sc
 
-        meta = sc.read_meta(folder, key)
+        meta = _current_cache_meta(folder, key) if trust_cache else None
         if meta is not None:
             try:
                 cached = sc.read_samples(folder, meta)
-            except (BenchError, OSError):
-                cached = None  # a damaged cache is read again from the files, and replaced
+            except (BenchError, OSError) as exc:
+                _note_damaged_cache(folder, exc)  # read again from the files, and replaced
+                cached = None
             if cached is not None:
                 for scene_id, frames in meta["notes"].items():
                     self.note_bad_neighbour_frames(scene_id, int(frames))
@@ -235,16 +238,21 @@ class DatasetAdapter(abc.ABC):
                 if writer is not None:
                     try:
                         writer.add(sample)
-                    except (sc.CannotCache, OSError, UnicodeError):
+                    except (sc.CannotCache, OSError, UnicodeError) as exc:
                         writer.abandon()
                         writer = None
+                        if isinstance(exc, OSError):
+                            _note_unwritable_cache(folder, exc)
                 yield sample
         except BaseException:
             if writer is not None:
                 writer.abandon()
             raise
         if writer is not None:
-            writer.finish(self.neighbour_frame_notes())
+            try:
+                writer.finish(self.neighbour_frame_notes())
+            except OSError as exc:  # the cache is optional: the samples were read all the same
+                _note_unwritable_cache(folder, exc)
 
     def _parse(self, workers: int) -> Iterator[Sample]:
         """The split's samples from its files, in one process or a pool of `workers`.
@@ -346,15 +354,22 @@ class DatasetAdapter(abc.ABC):
         from bench.core import sample_cache as sc
 
         key, folder = self._cache_location()
-        if sc.read_meta(folder, key) is None:
+        meta = _current_cache_meta(folder, key)
+        if meta is not None:
+            try:
+                sc.verify(folder, meta)  # once here: the readers in DataLoader workers trust it
+            except sc.DamagedCache as exc:
+                _note_damaged_cache(folder, exc)
+                meta = None
+        if meta is None:
             from tqdm import tqdm
 
             # the first read of a real-size split takes minutes: show it (on a terminal only)
             desc = f"parsing {self.name}/{self.split} into the sample cache"
             with tqdm(desc=desc, unit="sample", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
-                for _ in self._through_cache(workers, key, folder):
+                for _ in self._through_cache(workers, key, folder, trust_cache=False):
                     bar.update()
-        if sc.read_meta(folder, key) is None:
+        if _current_cache_meta(folder, key) is None:
             raise BenchError(
                 "the split's samples could not be written to the parsed-sample cache (samples of "
                 "different lengths, a string with a newline, or a folder the suite did not make)",
@@ -367,6 +382,36 @@ class DatasetAdapter(abc.ABC):
 SAMPLE_CACHE_ENV = "TRAJSET_BENCH_SAMPLE_CACHE"
 POOL_TASKS_IN_FLIGHT = 4  # tasks per worker read ahead of the consumer: bounds the memory in transit
 _POOL_ADAPTER: DatasetAdapter | None = None  # the adapter a forked reader works for
+
+
+def _note_damaged_cache(folder: Path, problem: Exception) -> None:
+    """The one-line notice for a parsed-sample cache that is not read (`sc.DamagedCache`)."""
+    text = problem.problem if isinstance(problem, BenchError) else str(problem)
+    print(
+        f"trajset-bench: note: {folder}: the parsed-sample cache is damaged ({text}); "
+        "reading the split from its files again and replacing the cache",
+        file=sys.stderr,
+    )
+
+
+def _note_unwritable_cache(folder: Path, exc: OSError) -> None:
+    """The one-line notice for a parsed-sample cache that could not be written (a full disk):
+    the command goes on without it."""
+    where = exc.filename or folder
+    print(
+        f"trajset-bench: note: {where}: {exc.strerror or exc}; going on without the parsed-sample cache",
+        file=sys.stderr,
+    )
+
+
+def _current_cache_meta(folder: Path, key: str) -> dict[str, Any] | None:
+    """The metadata of the complete cache of `key` at `folder`, or None when there is none or
+    it is damaged (noticed on one line: the split is read again)."""
+    try:
+        return sc.read_meta(folder, key)
+    except sc.DamagedCache as exc:
+        _note_damaged_cache(folder, exc)
+        return None
 
 
 def _file_stats(folder: Path) -> list[tuple[str, int, int]]:

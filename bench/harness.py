@@ -78,7 +78,7 @@ class SplitRasters:
 
 def _read_notes(adapter: Any) -> dict[str, Any]:
     """What the adapter noted while reading: neighbour frames it treated as missing because
-    their coordinates were bad (README, "Reliability")."""
+    their coordinates were bad (docs/reliability.md)."""
     return {"bad_neighbour_frames": int(getattr(adapter, "bad_neighbour_frames", 0))}
 
 

@@ -133,17 +133,20 @@ class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
     in each worker process.
     """
 
-    def __init__(self, folder: Path | str, indices: NDArrayAny | None = None) -> None:
+    def __init__(self, folder: Path | str, indices: NDArrayAny | None = None, *, verified: bool = False) -> None:
         self.folder = Path(folder)
         self._cache: FeatureCache | None = None
+        self._verified = verified  # the digests were checked by this process already
         n = len(self.cache)
         self.indices = np.arange(n) if indices is None else np.asarray(indices, dtype=np.int64)
 
     @property
     def cache(self) -> FeatureCache:
-        """The memory-mapped cache (opened on first use in this process)."""
+        """The memory-mapped cache (opened on first use in this process; its content digests
+        are checked once, where the dataset is made, not again in every worker)."""
         if self._cache is None:
-            self._cache = FeatureCache(self.folder)
+            self._cache = FeatureCache(self.folder, verify=not self._verified)
+            self._verified = True
         return self._cache
 
     def __getstate__(self) -> dict[str, Any]:
@@ -157,7 +160,7 @@ class CachedFeatures(Dataset[dict[str, torch.Tensor]]):
     def subset(self, indices: NDArrayAny) -> CachedFeatures:
         """The items at positions `indices` of this dataset, in that order (torch's `Subset`,
         with the indices in one array rather than a list of ints a worker touches one by one)."""
-        return CachedFeatures(self.folder, self.indices[np.asarray(indices, dtype=np.int64)])
+        return CachedFeatures(self.folder, self.indices[np.asarray(indices, dtype=np.int64)], verified=self._verified)
 
     @property
     def onroad_size(self) -> int | None:

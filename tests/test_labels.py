@@ -103,7 +103,13 @@ def test_feature_cache_round_trip(embedded_root, tmp_path):
     )
     assert np.array_equal(cache.onroad[5].astype(bool), want)
     assert np.allclose(cache.futures[7], samples[7].future_agent_xy, atol=1e-4)
-    # a truncated array is reported, not read as garbage
+    # a changed array of the right size fails its content digest; a truncated one, its size
+    futures = tmp_path / "cache" / "futures.f32"
+    original = futures.read_bytes()
+    futures.write_bytes(original[8:] + original[:8])
+    with pytest.raises(DataFormatError, match="futures.f32 does not match its recorded"):
+        FeatureCache(tmp_path / "cache")
+    futures.write_bytes(original)
     with (tmp_path / "cache" / "states.f32").open("r+b") as fh:
         fh.truncate(10)
     with pytest.raises(DataFormatError, match="states.f32 has 10 bytes"):

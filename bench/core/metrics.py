@@ -34,7 +34,7 @@ than tolerance"); `argoverse1` follows argoverse-api's `get_displacement_errors_
   lowest-FDE selection for the AV2 leaderboard ("similar to the single-agent challenge").
 
 Inputs are checked before any score is returned, so that no bad number ever becomes a score
-(README, "Reliability"): predictions (where `mode_valid`, padded modes may hold anything),
+(docs/reliability.md): predictions (where `mode_valid`, padded modes may hold anything),
 ground truth (where `gt_valid`, unobserved frames may hold anything) and probabilities must
 be finite, and coordinates within `MAX_ABS_COORD_M`; otherwise `NonFiniteError` (a
 `BenchError`, exit 2 in the CLI) names the input and the first bad index. Every sample

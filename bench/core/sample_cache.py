@@ -17,6 +17,11 @@ sample's strings are read without scanning the file.
 
 The folder's name carries the key the adapter computes (`adapters.base`: the split's
 files, the protocol and the code), so a change to any of them reads the split again.
+
+`meta.json` records a content digest of every column file (`bench.core.digest`), checked
+whenever the cache is opened, and its own keys and types are checked too (`read_meta`): a
+cache that fails either check is a `DamagedCache`, which its reader treats as absent (it
+reads the split again, with a one-line notice, and replaces the cache).
 """
 
 from __future__ import annotations
@@ -30,12 +35,13 @@ from typing import Any, Final
 import numpy as np
 
 from bench.core.atomic import atomic_dir
+from bench.core.digest import DigestingWriter, digest_problem
 from bench.core.errors import DataFormatError
 from bench.core.outputs import read_marker
 from bench.core.schema import MapRef, Sample
 from bench.core.typing import NDArrayAny
 
-FORMAT: Final = 2  # 2: per-sample byte offsets of the string files
+FORMAT: Final = 3  # 2: per-sample byte offsets of the string files; 3: content digests
 META_JSON: Final = "meta.json"
 # Per-sample arrays: field -> (dtype, trailing shape as named lengths).
 ARRAYS: Final = {
@@ -65,6 +71,40 @@ class CannotCache(Exception):
     differs from the first sample's, a string with a newline): it is read without a cache."""
 
 
+class DamagedCache(DataFormatError):
+    """A cache of the wanted key whose metadata or contents fail their checks: it is not
+    read (the split is read again from its files and the cache replaced)."""
+
+
+# meta.json's keys and the checks of their values (`read_meta`).
+def _is_count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _is_text_map(value: Any, check: Any) -> bool:
+    return isinstance(value, dict) and all(isinstance(k, str) and check(v) for k, v in value.items())
+
+
+META_CHECKS: Final = {
+    "count": (_is_count, "a count"),
+    "neighbours": (_is_count, "a count"),
+    "lengths": (lambda v: _is_text_map(v, _is_count) and set(v) == {"H", "T"}, "the H and T lengths"),
+    "constants": (
+        lambda v: _is_text_map(v, lambda x: isinstance(x, str)) and set(v) == set(CONSTANTS),
+        f"the strings {', '.join(CONSTANTS)}",
+    ),
+    "maps": (
+        lambda v: (
+            isinstance(v, list)
+            and all(isinstance(r, list) and len(r) == 3 and all(isinstance(x, str) for x in r) for r in v)
+        ),
+        "a list of [kind, path, name] strings",
+    ),
+    "notes": (lambda v: _is_text_map(v, _is_count), "counts by scene"),
+    "digests": (lambda v: _is_text_map(v, lambda x: isinstance(x, str)), "digests by file"),
+}
+
+
 def _shape(spec: tuple[Any, ...], lengths: dict[str, int]) -> tuple[int, ...]:
     return tuple(lengths[s] if isinstance(s, str) else s for s in spec)
 
@@ -79,7 +119,8 @@ class SampleCacheWriter:
         self.key = key
         self._dir = atomic_dir(self.path, "sample_cache")
         self._tmp = self._dir.__enter__()
-        self._files: dict[str, Any] = {}
+        self._closed = False
+        self._files: dict[str, DigestingWriter] = {}
         self._count = 0
         self._neighbours = 0
         self._lengths: dict[str, int] = {}
@@ -88,9 +129,9 @@ class SampleCacheWriter:
         self._offsets = [0]
         self._string_offsets: dict[str, list[int]] = {name: [0] for name in STRING_FILES}
 
-    def _file(self, name: str) -> Any:
+    def _file(self, name: str) -> DigestingWriter:
         if name not in self._files:
-            self._files[name] = (self._tmp / name).open("wb")
+            self._files[name] = DigestingWriter(self._tmp / name)
         return self._files[name]
 
     def _strings(self, name: str, values: Any) -> None:
@@ -127,7 +168,15 @@ class SampleCacheWriter:
 
     def finish(self, notes: dict[str, int]) -> None:
         """Write the offsets and `meta.json` (with the adapter's per-scene `notes`) and put the
-        cache in place."""
+        cache in place. An OSError (a full disk) leaves no temporary and is raised, naming
+        the cache folder."""
+        try:
+            self._finish(notes)
+        except OSError:
+            self.abandon()
+            raise
+
+    def _finish(self, notes: dict[str, int]) -> None:
         self._file("neighbour_offsets").write(np.asarray(self._offsets, dtype=np.int64).tobytes())
         for name, column in STRING_FILES.items():
             self._file(f"{name}.txt")  # an empty split column still exists
@@ -143,14 +192,19 @@ class SampleCacheWriter:
             "constants": self._constants,
             "maps": [[r.kind, r.path, r.name] for r in self._maps],
             "notes": notes,
+            "digests": {name: fh.hexdigest() for name, fh in sorted(self._files.items())},
         }
         (self._tmp / META_JSON).write_text(json.dumps(meta) + "\n")
+        self._closed = True  # leaving `atomic_dir`: it renames the folder, or deletes it on error
         self._dir.__exit__(None, None, None)
 
     def abandon(self) -> None:
-        """Close and delete the temporary folder."""
+        """Close and delete the temporary folder (a no-op once `atomic_dir` was left)."""
         for fh in self._files.values():
             fh.close()
+        if self._closed:
+            return
+        self._closed = True
         reason = CannotCache("abandoned")  # leaving `atomic_dir` with an error deletes the folder
         self._dir.__exit__(CannotCache, reason, None)
 
@@ -169,30 +223,73 @@ def _column(folder: Path, name: str, dtype: str, shape: tuple[int, ...]) -> Any:
 
 def _lines(folder: Path, name: str, count: int) -> list[str]:
     path = folder / f"{name}.txt"
-    text = path.read_text(encoding="utf-8") if path.exists() else ""
+    try:
+        text = path.read_text(encoding="utf-8") if path.exists() else ""
+    except UnicodeDecodeError:
+        raise DamagedCache(f"{name}.txt is not UTF-8", path=folder) from None
     lines = text.split("\n")[:-1] if text else []
     if len(lines) != count:
         raise DataFormatError(f"{name}.txt holds {len(lines)} strings, expected {count}", path=folder)
     return lines
 
 
-def read_meta(folder: Path, key: str) -> dict[str, Any] | None:
-    """The cache's metadata when `folder` is a complete cache of `key`, else None."""
-    if read_marker(folder) != "sample_cache":
-        return None
+def _load_meta(folder: Path) -> Any:
+    """meta.json parsed, or a `DamagedCache` naming it (unreadable, not UTF-8, not JSON)."""
+    path = folder / META_JSON
     try:
-        meta = json.loads((folder / META_JSON).read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("key") != key:
-        return None
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise DamagedCache(f"{META_JSON} is missing", path=folder) from None
+    except (OSError, ValueError) as exc:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        raise DamagedCache(f"unreadable {META_JSON} ({exc.__class__.__name__})", path=folder) from None
+
+
+def check_meta(folder: Path, meta: Any) -> dict[str, Any]:
+    """`meta` when it holds every key of `META_CHECKS` with a value of the right type, else a
+    `DamagedCache` naming the first key that does not."""
+    if not isinstance(meta, dict):
+        raise DamagedCache(f"{META_JSON} is not an object", path=folder)
+    for name, (check, what) in META_CHECKS.items():
+        if name not in meta:
+            raise DamagedCache(f"{META_JSON} lacks {name!r}", path=folder)
+        if not check(meta[name]):
+            raise DamagedCache(f"{META_JSON}: {name!r} is not {what}", path=folder)
     return meta
 
 
-def read_samples(folder: Path, meta: dict[str, Any]) -> Iterator[Sample]:
+def read_meta(folder: Path, key: str) -> dict[str, Any] | None:
+    """The checked metadata of the complete cache of `key` in `folder`; None when there is
+    none (no cache, or one of another key or format: a cache to write). A cache of `key`
+    whose meta.json is unreadable or lacks a key or has one of the wrong type is a
+    `DamagedCache`."""
+    if read_marker(folder) != "sample_cache":
+        return None
+    if not (folder / META_JSON).is_file():
+        return None  # a folder being written (the marker comes first) or one emptied by hand
+    meta = _load_meta(folder)
+    if isinstance(meta, dict) and (meta.get("format") != FORMAT or meta.get("key") != key):
+        return None
+    return check_meta(folder, meta)
+
+
+def verify(folder: Path, meta: dict[str, Any]) -> None:
+    """Every column file of the cache against the digest meta.json records for it; a
+    `DamagedCache` naming the first that differs (or is missing, or unrecorded)."""
+    unrecorded = sorted({*ARRAYS, *NEIGHBOUR_ARRAYS, "scalars", "map_index"} - set(meta["digests"]))
+    if unrecorded:
+        raise DamagedCache(f"{META_JSON} records no digest for {unrecorded[0]}", path=folder)
+    problem = digest_problem(folder, meta["digests"])
+    if problem is not None:
+        raise DamagedCache(problem, path=folder)
+
+
+def read_samples(folder: Path, meta: dict[str, Any], *, verify_digests: bool = True) -> Iterator[Sample]:
     """Every cached sample, in the order it was written. The columns are checked now, before
-    the iterator is returned: a truncated or foreign column is a `DataFormatError` naming the
-    folder (and the caller reads the split again)."""
+    the iterator is returned: a truncated, foreign or changed column (`verify`) is a
+    `DataFormatError` naming the folder (and the caller reads the split again).
+    `verify_digests=False` skips the digests (the benchmark's unverified reference)."""
+    if verify_digests:
+        verify(folder, meta)
     n, total = int(meta["count"]), int(meta["neighbours"])
     lengths = {k: int(v) for k, v in meta["lengths"].items()}
     arrays = {name: _column(folder, name, dt, (n, *_shape(s, lengths))) for name, (dt, s) in ARRAYS.items()}
@@ -260,23 +357,25 @@ class SampleCacheReader:
     read like this, the page cache holds the files and the process holds only the small
     per-sample index arrays (neighbour, string and map offsets: 28 bytes a sample).
 
-    Opening checks meta.json (marker, format), every column's size against the counts, and
-    the offset tables (running counts, in range): a truncated or foreign cache is a
-    `DataFormatError` naming the folder.
+    Opening checks meta.json (marker, format, keys and types), every column's size against
+    the counts, and the offset tables (running counts, in range): a truncated or foreign cache
+    is a `DataFormatError` naming the folder. The content digests are checked by whoever
+    hands the folder over (`adapters.base.DatasetAdapter.sample_cache_folder`, once per run,
+    not in every DataLoader worker), or here with `verify_digests`.
     """
 
-    def __init__(self, folder: Path | str) -> None:
+    def __init__(self, folder: Path | str, *, verify_digests: bool = False) -> None:
         """Open the cache in `folder` (a complete cache written by `SampleCacheWriter`)."""
         self.folder = Path(folder)
         if read_marker(self.folder) != "sample_cache":
             raise DataFormatError("not a parsed-sample cache (no marker)", path=self.folder)
-        try:
-            meta = json.loads((self.folder / META_JSON).read_text())
-        except (OSError, ValueError) as exc:
-            raise DataFormatError(f"unreadable {META_JSON} ({exc})", path=self.folder) from None
+        meta = _load_meta(self.folder)
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise DataFormatError(f"cache format {meta.get('format')!r}, expected {FORMAT}", path=self.folder)
-        self.meta: dict[str, Any] = meta
+            found = meta.get("format") if isinstance(meta, dict) else None
+            raise DataFormatError(f"cache format {found!r}, expected {FORMAT}", path=self.folder)
+        self.meta: dict[str, Any] = check_meta(self.folder, meta)
+        if verify_digests:
+            verify(self.folder, self.meta)
         n, total = int(meta["count"]), int(meta["neighbours"])
         lengths = {k: int(v) for k, v in meta["lengths"].items()}
         self._count = n

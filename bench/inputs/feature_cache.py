@@ -11,6 +11,10 @@ Layout of a cache folder (written into a temporary sibling, then renamed):
 - `poses.f64`: (N, 3) present x, y (global metres) and yaw (radians), to map agent-frame
   predictions back for DAC;
 - `keys.json`, `map_refs.json`: the samples' `{agent}_{frame}` keys and map references.
+
+meta.json records a content digest of every other file (`digests`, `bench.core.digest`),
+checked when the cache is opened: a changed file is a `DataFormatError` naming it, and the
+training harness rebuilds such a cache (`bench.training.prepare`) rather than read it.
 """
 
 from __future__ import annotations
@@ -18,11 +22,12 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, BinaryIO, Final
+from typing import Any, Final
 
 import numpy as np
 
 from bench.core.atomic import atomic_dir
+from bench.core.digest import DigestingWriter, bytes_digest, digest_problem
 from bench.core.drivable import DrivableRaster, onroad_labels
 from bench.core.errors import DataFormatError, MissingDataError, MissingMapError
 from bench.core.jsonio import JsonType, check_fields, read_json_list, read_json_object
@@ -32,7 +37,7 @@ from bench.core.validate import dumps_strict
 from bench.inputs.raster import RasterConfig, Rasterizer
 from bench.inputs.trajsets import TrajectorySet
 
-CACHE_FORMAT: Final = 2  # 2: lanes stop at the devkit's 50 m square, walkways drawn
+CACHE_FORMAT: Final = 3  # 2: lanes stop at the devkit's 50 m square, walkways drawn; 3: content digests
 
 
 @dataclass(frozen=True)
@@ -111,8 +116,8 @@ def build_feature_cache(
     if trajectory_set is not None and drivable is None:
         raise ValueError("off-road labels need the adapter's drivable rasters")
     with atomic_dir(Path(out_dir), "feature_cache") as tmp:
-        files: dict[str, BinaryIO] = {
-            name: (tmp / name).open("wb")
+        files: dict[str, DigestingWriter] = {
+            name: DigestingWriter(tmp / name)
             for name in ("rasters.u8", "states.f32", "futures.f32", "future_valid.u8", "onroad.u8", "poses.f64")
         }
         keys: list[str] = []
@@ -137,6 +142,10 @@ def build_feature_cache(
                 fh.close()
         if trajectory_set is None:
             (tmp / "onroad.u8").unlink()
+            del files["onroad.u8"]
+        texts = {"keys.json": dumps_strict(keys), "map_refs.json": dumps_strict(map_refs)}
+        digests = {name: fh.hexdigest() for name, fh in files.items()}
+        digests.update({name: bytes_digest(text.encode("utf-8")) for name, text in texts.items()})
         c = rasterizer.config
         meta = {
             "format": CACHE_FORMAT,
@@ -145,15 +154,22 @@ def build_feature_cache(
             "future_steps": future_steps,
             "set": None if trajectory_set is None else trajectory_set.metadata(),
             **(provenance or {}),
+            "digests": dict(sorted(digests.items())),
         }
         (tmp / "meta.json").write_text(dumps_strict(meta, indent=1))
-        (tmp / "keys.json").write_text(dumps_strict(keys))
-        (tmp / "map_refs.json").write_text(dumps_strict(map_refs))
+        for name, text in texts.items():
+            (tmp / name).write_text(text, encoding="utf-8")
     return len(keys)
 
 
 # What meta.json records (`build_feature_cache`), with JSON types.
-CACHE_META: Final[dict[str, JsonType]] = {"count": int, "raster": dict, "future_steps": int, "set": (dict, type(None))}
+CACHE_META: Final[dict[str, JsonType]] = {
+    "count": int,
+    "raster": dict,
+    "future_steps": int,
+    "set": (dict, type(None)),
+    "digests": dict,
+}
 RASTER_META: Final[dict[str, JsonType]] = {"height_px": int, "width_px": int}
 MAP_REF_FIELDS: Final[dict[str, JsonType]] = {f.name: str for f in fields(MapRef)}
 
@@ -183,6 +199,8 @@ def read_cache_meta(folder: Path) -> tuple[dict[str, Any], RasterConfig]:
     ]
     if meta["set"] is not None:
         sizes.append(("set size", meta["set"]["size"], 1))
+    if not all(isinstance(k, str) and isinstance(v, str) for k, v in meta["digests"].items()):
+        raise DataFormatError(f"{what}: digests must map file names to hex strings", path=path)
     for name, value, low in sizes:
         if value < low:
             raise DataFormatError(f"{what}: {name} is {value}, expected at least {low}", path=path)
@@ -191,6 +209,20 @@ def read_cache_meta(folder: Path) -> tuple[dict[str, Any], RasterConfig]:
     except (TypeError, ValueError) as exc:
         raise DataFormatError(f"{what}: bad raster config ({exc})", path=path) from None
     return meta, raster
+
+
+def verify_cache(folder: Path, meta: dict[str, Any]) -> None:
+    """Every file of the cache against the digest its meta.json records; a `DataFormatError`
+    naming the first that differs, is missing, or has no digest."""
+    wanted = {"rasters.u8", "states.f32", "futures.f32", "future_valid.u8", "poses.f64", "keys.json", "map_refs.json"}
+    if meta["set"] is not None:
+        wanted.add("onroad.u8")
+    unrecorded = sorted(wanted - set(meta["digests"]))
+    if unrecorded:
+        raise DataFormatError(f"meta.json records no digest for {unrecorded[0]}; rebuild the cache", path=folder)
+    problem = digest_problem(Path(folder), meta["digests"])
+    if problem is not None:
+        raise DataFormatError(f"{problem}; rebuild the cache", path=folder)
 
 
 def _map_ref(entry: dict[str, Any] | None, index: int, path: Path) -> MapRef | None:
@@ -207,12 +239,14 @@ def _map_ref(entry: dict[str, Any] | None, index: int, path: Path) -> MapRef | N
 class FeatureCache:
     """Read-only, memory-mapped view of a cache folder (see the module docstring).
 
-    Every file is checked on opening: meta.json's keys and types, each array's byte size
-    against the recorded shape, keys.json and map_refs.json against the sample count, so a
-    truncated or foreign cache fails naming the file rather than as garbage or a traceback.
+    Every file is checked on opening: meta.json's keys and types, each file's content digest
+    (`verify`; a DataLoader worker reopening a cache its parent checked skips it), each
+    array's byte size against the recorded shape, keys.json and map_refs.json against the
+    sample count, so a truncated, changed or foreign cache fails naming the file rather than
+    as garbage or a traceback.
     """
 
-    def __init__(self, folder: Path | str) -> None:
+    def __init__(self, folder: Path | str, *, verify: bool = True) -> None:
         self.folder = Path(folder)
         self.meta, self.raster_config = read_cache_meta(self.folder)
         n, t, c = self.meta["count"], self.meta["future_steps"], self.raster_config
@@ -229,6 +263,8 @@ class FeatureCache:
         refs_path = self.folder / "map_refs.json"
         refs = read_json_list(refs_path, (dict, type(None)), what="feature-cache map references", length=n)
         self.map_refs: list[MapRef | None] = [_map_ref(r, i, refs_path) for i, r in enumerate(refs)]
+        if verify:  # after the size checks, which name a truncation more precisely
+            verify_cache(self.folder, self.meta)
 
     def _map(self, name: str, dtype: Any, shape: tuple[int, ...]) -> NDArrayAny:
         path = self.folder / name

@@ -30,6 +30,7 @@ from bench.datasets import open_dataset
 from bench.inputs.feature_cache import FeatureCache
 from bench.scoring import DacInputs, EvalResult, Scorer, check_method_output
 from bench.training.distributed import init_distributed
+from bench.training.prepare import repair_features
 from bench.training.rundir import RunDir, load_trained, read_training_log
 from methods.data import CachedFeatures, normalise_images
 from methods.head import decode_top_modes
@@ -70,7 +71,10 @@ def evaluate_run(
     run = RunDir(Path(run_dir))
     config, head, trunk, meta = load_trained(run.root)
     cache_dir = run.features(split)
-    cache = FeatureCache(cache_dir)
+    if ddp.main:
+        repair_features(run.root, split)  # a missing or changed cache is rebuilt, never read
+    ddp.barrier()
+    cache = FeatureCache(cache_dir, verify=False)  # checked just now by repair_features
     if cache.meta["future_steps"] != head.future_steps:
         raise DataFormatError(
             f"the cache holds {cache.meta['future_steps']}-step futures, the run predicts {head.future_steps}",

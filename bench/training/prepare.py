@@ -13,18 +13,20 @@ datasets (`bench.datasets.open_dataset`).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench.core.errors import BenchError, MissingDataError
+from bench.core.errors import BenchError, DataFormatError, MissingDataError
+from bench.core.jsonio import read_json_object
 from bench.core.outputs import check_output_dir
 from bench.core.registry import get_learned
 from bench.core.typing import NDArrayAny
 from bench.datasets import open_dataset
-from bench.inputs.feature_cache import build_feature_cache
+from bench.inputs.feature_cache import FeatureCache, build_feature_cache
 from bench.inputs.raster import Rasterizer, get_raster_config
 from bench.inputs.streamed import StreamedInputs
 from bench.inputs.trajsets import (
@@ -219,28 +221,70 @@ def prepare_run(config: TrainConfig, run_dir: Path, plan: RunPlan, ddp: Distribu
         for split, adapter in (("train", train), ("val", val)):
             if split == "train" and config.inputs == "streamed":
                 continue
-            for variant, draw_agents in (("", True), ("_maponly", False)):
+            for variant in ("", "_maponly"):
                 if variant and (split == "val" or config.map_only_epochs == 0):
                     continue
                 folder = run.features(split, variant)
-                if (folder / "meta.json").is_file():
+                if intact_feature_cache(folder):
                     continue
                 log_status(f"caching {adapter.name}/{adapter.split} features{variant} into {folder}", ddp)
-                raster = get_raster_config(config.raster, draw_agents=draw_agents)
-                has_map = plan.has_map[split]
-                build_feature_cache(
-                    adapter.samples(),
-                    folder,
-                    rasterizer=Rasterizer(raster, adapter.load_map),
-                    drivable=adapter.drivable_raster if has_map else None,
-                    trajectory_set=ts_opt if has_map else None,
-                    future_steps=adapter.protocol.future_steps,
-                    provenance={"dataset": adapter.name, "split": adapter.split, "protocol": adapter.protocol.name},
-                )
+                cache_features(config, folder, adapter, ts_opt if plan.has_map[split] else None, variant)
     ddp.barrier()
     if head_cls.needs_set and ts_opt is None:  # ranks other than 0 read what rank 0 wrote
         ts_opt = load_trajectory_set(run.trajectory_set, train.protocol)
     return ts_opt
+
+
+def cache_features(
+    config: TrainConfig, folder: Path, adapter: Any, trajectory_set: TrajectorySet | None, variant: str = ""
+) -> None:
+    """Render the split of `adapter` into the feature cache `folder` as the run of `config`
+    reads it: its raster preset (agents drawn but for the `_maponly` variant), off-road
+    labels against `trajectory_set` where the split has maps."""
+    raster = get_raster_config(config.raster, draw_agents=variant != "_maponly")
+    has_map = _require_first_sample(adapter).map_ref is not None
+    build_feature_cache(
+        adapter.samples(),
+        folder,
+        rasterizer=Rasterizer(raster, adapter.load_map),
+        drivable=adapter.drivable_raster if has_map else None,
+        trajectory_set=trajectory_set if has_map else None,
+        future_steps=adapter.protocol.future_steps,
+        provenance={"dataset": adapter.name, "split": adapter.split, "protocol": adapter.protocol.name},
+    )
+
+
+def intact_feature_cache(folder: Path) -> bool:
+    """Whether `folder` holds a complete feature cache that passes its checks (metadata,
+    sizes, content digests). A damaged one is noticed on one line and counts as absent: the
+    caller rebuilds it, so no number is computed from it."""
+    if not folder.exists():  # written whole (atomic_dir): a folder there is complete or damaged
+        return False
+    try:
+        FeatureCache(folder)
+    except BenchError as exc:
+        print(f"trajset-bench: note: {exc.one_line()}; rebuilding the feature cache", file=sys.stderr)
+        return False
+    return True
+
+
+def repair_features(run_dir: Path, split: str) -> None:
+    """Rebuild the `split` (`train` or `val`) feature cache of the finished run in `run_dir`
+    when it is missing or damaged (`intact_feature_cache`), from the data the run recorded
+    (run.json: dataroot and split) and its trajectory set: the evaluation of a run never
+    reads a changed cache."""
+    run = RunDir(run_dir)
+    folder = run.features(split)
+    if intact_feature_cache(folder):
+        return
+    config = read_run_config(run.config)
+    meta = read_json_object(run.meta, what="run metadata")
+    split_name = meta.get(f"{split}_split")
+    if not isinstance(split_name, str) or not isinstance(meta.get("dataroot"), str):
+        raise DataFormatError(f"run metadata lacks the dataroot or the {split} split to rebuild from", path=run.meta)
+    adapter = open_dataset(config.dataset, meta["dataroot"], split_name)
+    ts = load_trajectory_set(run.trajectory_set, adapter.protocol) if run.trajectory_set.is_file() else None
+    cache_features(config, folder, adapter, ts)
 
 
 def training_datasets(

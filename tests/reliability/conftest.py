@@ -1,7 +1,7 @@
 """The reliability catalogue's shared checks (issue 8).
 
 Every catalogue case runs one CLI command in-process on a broken input and asserts the
-guarantees of the README's "Reliability" section:
+guarantees of docs/reliability.md:
 
 - exit status 2 and exactly one stderr line, `trajset-bench: error: ...`, naming the file
   (or the option) at fault;

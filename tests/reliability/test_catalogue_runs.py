@@ -254,13 +254,35 @@ EVAL_CASES = [
 ]
 
 
-@pytest.mark.parametrize(("target", "corrupt", "needles"), EVAL_CASES)
+@pytest.mark.parametrize(
+    ("target", "corrupt", "needles"), [c for c in EVAL_CASES if not c.values[0].startswith("features/")]
+)
 def test_eval_run_corrupt_file(target, corrupt, needles, finished, tmp_path, cli):
-    copy = copy_run(finished["run"], tmp_path / "run", copy_features=("val",) if target.startswith("features") else ())
+    copy = copy_run(finished["run"], tmp_path / "run")
     corrupt(copy / target)
     snap = Snapshot(copy)
     assert_user_error(cli(["eval", "--run", copy]), *needles)
     snap.assert_unchanged()
+
+
+@pytest.mark.parametrize(
+    ("target", "corrupt", "needles"), [c for c in EVAL_CASES if c.values[0].startswith("features/")]
+)
+def test_eval_run_rebuilds_a_damaged_feature_cache(target, corrupt, needles, finished, tmp_path, cli):
+    """A run's feature cache is the suite's own cache (issue 19): a damaged one is never read.
+    `eval --run` says so on one line naming the file, rebuilds it from the run's data, and
+    prints the numbers of the intact run."""
+    intact = cli(["eval", "--run", finished["run"], "--json"])
+    assert_success(intact)
+    copy = copy_run(finished["run"], tmp_path / "run", copy_features=("val",))
+    corrupt(copy / target)
+    again = cli(["eval", "--run", copy, "--json"])
+    assert_success(again)
+    assert json.loads(again.out) == json.loads(intact.out)
+    notes = again.err.strip().splitlines()
+    assert len(notes) == 1 and notes[0].startswith("trajset-bench: note:") and "rebuilding" in notes[0]
+    assert all(str(n) in notes[0] for n in needles[:1])
+    assert cli(["eval", "--run", copy, "--json"]).err == ""  # rebuilt: intact now
 
 
 def user_folder(tmp: Path) -> Path:
