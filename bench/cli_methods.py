@@ -133,9 +133,9 @@ def _add_table_of(path: Path) -> str:
     from bench.tables import read_csv
 
     rows = read_csv(path)
-    if not rows or "table" not in rows[0]:
+    if not rows or not rows[0].get("table"):
         raise BenchError("is not a table CSV written by trajset-bench table (no rows, or no table column)", path=path)
-    return rows[0]["table"].removeprefix("table_")
+    return str(rows[0]["table"]).removeprefix("table_")
 
 
 def cmd_leaderboard_build(args: argparse.Namespace) -> int:
@@ -164,14 +164,18 @@ def cmd_leaderboard_build(args: argparse.Namespace) -> int:
         if table not in names:
             raise BenchError(f"holds rows of table {table!r}, which is not being built ({', '.join(names)})", path=path)
         errors_given.setdefault(table, []).append(path)
+    # Every table is built and every output checked before the first is written, so a bad
+    # row or a user's file in the way of the last table leaves nothing behind.
+    planned: list[tuple[Any, Path, list[dict[str, str]], Path, list[Any], list[str], bool]] = []
     for name in names:
         spec = get_table(name)
         path, stored = leaderboards.leaderboard_path(spec, folder), leaderboards.leaderboard_path(spec)
+        leaderboards.check_output(path)
+        errors_path = per_sample.per_sample_path(path)
+        per_sample.check_output(errors_path)
         previous = path if path.exists() else stored
         existing = leaderboards.read(previous, spec) if previous.exists() else []
         rows = leaderboards.build(spec, added=added.get(name, []), existing=existing)
-        errors_path = per_sample.per_sample_path(path)
-        per_sample.check_output(errors_path)
         previous_errors = per_sample.per_sample_path(previous)
         sources = [
             p
@@ -181,12 +185,15 @@ def cmd_leaderboard_build(args: argparse.Namespace) -> int:
             if p.is_file()
         ]
         kept, lacking = leaderboards.per_sample_rows(spec, rows, sources, errors_given.get(name, []))
-        if (
+        unchanged = (
             args.update_goldens
             and path.is_file()
             and path.read_text(encoding="utf-8") == leaderboards.format_csv(leaderboards.columns(spec), rows)
             and not errors_given.get(name)
-        ):
+        )
+        planned.append((spec, path, rows, errors_path, kept, lacking, unchanged))
+    for spec, path, rows, errors_path, kept, lacking, unchanged in planned:
+        if unchanged:
             print(f"golden {path}: unchanged", file=sys.stderr)
             continue
         leaderboards.write(path, spec, rows)
