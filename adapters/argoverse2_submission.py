@@ -21,10 +21,18 @@ Each file is checked twice before anything is scored:
 
 av2's reader sorts each scenario's rows by descending probability (pandas' default sort, not
 a stable one), so modes of equal probability arrive in the order it returns them.
+
+A file the suite writes (`write_av2_submission`, `eval --write-submission`) carries the key
+`SUITE_METADATA_KEY` in its parquet key-value metadata, so that the suite replaces its own
+submission and never a user's file (`is_suite_submission`). The file's own metadata rather than
+a marker file beside it: it travels with the file when it is copied or renamed, there is no
+second file to fall out of step, and readers ignore keys they do not know (av2's reader,
+through pandas, reads only the columns and pandas' own `pandas` key, which is kept).
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +50,8 @@ AV2_CHALLENGE_MODES: Final = 6  # the leaderboard's K: at most 6 modes per track
 AV2_FUTURE_STEPS: Final = 60  # av2's AV2_SCENARIO_PRED_TIMESTEPS: 6 s at 10 Hz
 PARQUET_MAGIC: Final = b"PAR1"
 COLUMNS: Final = ("scenario_id", "track_id", "probability", "predicted_trajectory_x", "predicted_trajectory_y")
+SUITE_METADATA_KEY: Final = b"trajset-bench"
+SUITE_METADATA: Final = {"kind": "av2_submission", "format": 1}
 
 
 @dataclass(frozen=True)
@@ -267,3 +277,28 @@ def write_av2_submission(path: Path, forecasts: Mapping[str, tuple[str, NDArrayF
         raise _error(f"av2's validation refused the forecasts: {str(exc).splitlines()[0]}", path) from None
     with atomic_path(Path(path), suffix=".parquet") as tmp:
         submission.to_parquet(tmp)
+        _stamp(tmp)
+
+
+def _stamp(path: Path) -> None:
+    """Add `SUITE_METADATA_KEY` to the key-value metadata of the parquet file av2 wrote at
+    `path` (read whole, written again with the same schema, columns and `pandas` key)."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    metadata = {**(table.schema.metadata or {}), SUITE_METADATA_KEY: json.dumps(SUITE_METADATA).encode()}
+    pq.write_table(table.replace_schema_metadata(metadata), path)
+
+
+def is_suite_submission(path: Path) -> bool:
+    """Whether `path` is a parquet file the suite wrote (its key-value metadata carries
+    `SUITE_METADATA_KEY`); only its footer is read. Anything unreadable is not."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        metadata = pq.read_schema(path).metadata or {}
+        stamp = json.loads(metadata[SUITE_METADATA_KEY])
+    except (OSError, ValueError, KeyError, pa.ArrowException):
+        return False
+    return bool(isinstance(stamp, dict) and stamp.get("kind") == SUITE_METADATA["kind"])

@@ -15,6 +15,7 @@ import numpy as np
 
 from bench.core.drivable import DrivableRaster, fill_unobserved, offroad_modes, rasterize_drivable
 from bench.core.errors import BenchError, MissingDataError, UnknownNameError
+from bench.core.processes import check_process_count
 from bench.core.protocols import Protocol
 from bench.core.schema import MapGeometry, MapRef, Sample
 from bench.core.typing import NDArrayAny, NDArrayInt
@@ -194,8 +195,10 @@ class DatasetAdapter(abc.ABC):
         it instead. `cache` None follows `$TRAJSET_BENCH_SAMPLE_CACHE` (`0` turns it off).
         `workers` > 1 parses with a pool of processes over scenes (each a fork of this one,
         reading with this adapter as it is); a worker's error is raised here, as the same
-        one-line message.
+        one-line message. A `workers` outside 1 to `max_processes()` is refused (`BenchError`),
+        whether or not the cache would have spared the pool: the same rule as `--workers`.
         """
+        check_process_count(workers)
         use = cache if cache is not None else os.environ.get(SAMPLE_CACHE_ENV, "1") != "0"
         if not use:
             yield from self._parse(workers)
@@ -342,9 +345,11 @@ class DatasetAdapter(abc.ABC):
         """The folder of the split's parsed-sample cache (`bench.core.sample_cache`), for
         random access to its samples (`SampleCacheReader`); a split without a current cache
         is read once first (with `workers` processes), whatever `$TRAJSET_BENCH_SAMPLE_CACHE`
-        says. Raises `BenchError` naming the folder when its samples cannot be cached."""
+        says. Raises `BenchError` naming the folder when its samples cannot be cached, or
+        for a `workers` outside 1 to `max_processes()`."""
         from bench.core import sample_cache as sc
 
+        check_process_count(workers)
         key, folder = self._cache_location()
         if sc.read_meta(folder, key) is None:
             from tqdm import tqdm

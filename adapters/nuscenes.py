@@ -204,6 +204,13 @@ class NuScenesAdapter(DatasetAdapter):
         must name a sample of sample.json and an annotation of its instance there."""
         grouped: dict[str, list[str]] = {}
         data = self.helper.data
+        if self.tokens and not data.sample_annotation:  # the empty table is at fault, not the split file
+            raise DataFormatError(
+                f"holds no records (an empty list); the {len(self.tokens)} instances the split file lists for "
+                f"split {self.split} need their annotations",
+                dataset=self.name,
+                path=self._annotation_file,
+            )
         for token in self.tokens:
             instance, sample = token.split("_", 1)
             try:

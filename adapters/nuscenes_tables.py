@@ -84,6 +84,15 @@ class CheckedNuScenes(NuScenes):  # type: ignore[misc]  # the devkit ships no ty
     def check_references(self) -> None:
         """Every token a record refers to names a record of the table it belongs to."""
         tokens = {t: {r["token"] for r in getattr(self, t)} for t in {ref[2] for ref in REFERENCES} | {"log"}}
+        for table, _, target, _ in REFERENCES:
+            # an empty table is the defect, not the intact records that refer into it
+            if table != target and getattr(self, table) and not tokens[target]:
+                raise DataFormatError(
+                    f"holds no records (an empty list), but the {len(getattr(self, table))} records of {table}.json "
+                    "refer to it",
+                    dataset="nuscenes",
+                    path=self._where(target),
+                )
         for table, key, target, may_be_empty in REFERENCES:
             known = tokens[target]
             for i, rec in enumerate(getattr(self, table)):

@@ -26,10 +26,11 @@ import numpy as np
 from adapters.argoverse2_submission import (
     AV2_CHALLENGE_MODES,
     AV2_FUTURE_STEPS,
+    is_suite_submission,
     read_av2_submission,
     write_av2_submission,
 )
-from bench.core.errors import SubmissionError
+from bench.core.errors import OutputError, SubmissionError
 from bench.core.method import PredictionBatch
 from bench.core.protocols import ARGOVERSE2
 from bench.core.schema import Sample
@@ -128,6 +129,19 @@ def _batch_forecasts(
     return traj, probs, valid
 
 
+def check_submission_output(path: Path, flag: str = "--write-submission") -> None:
+    """Refuse (`OutputError` naming `flag` and the file), before any work, an existing file
+    that is not a submission the suite wrote (`adapters.argoverse2_submission.
+    is_suite_submission`): the suite replaces its own submission and never a user's file."""
+    path = Path(path)
+    if path.exists() and not is_suite_submission(path):
+        raise OutputError(
+            "exists, and trajset-bench did not write it (its parquet metadata has no trajset-bench key); the "
+            f"suite replaces only its own files: give {flag} another file name",
+            path=path,
+        )
+
+
 class Av2SubmissionWriter:
     """Collects a method's predictions of an Argoverse 2 scenario split, batch by batch (as
     `harness.evaluate_method`'s `on_batch`), and writes them as an AV2 challenge parquet.
@@ -140,6 +154,7 @@ class Av2SubmissionWriter:
 
     def __init__(self, adapter: Any, path: Path) -> None:
         _require_scenario_split(adapter, Path(path))
+        check_submission_output(Path(path), flag="the writer")  # before the predictions are made
         self.path = Path(path)
         self._forecasts: dict[str, tuple[str, NDArrayFloat, NDArrayFloat]] = {}
 

@@ -19,9 +19,17 @@ from bench import subsets
 from bench.core.drivable import GT_COMPLIANCE_WARN_BELOW
 from bench.core.errors import BenchError
 from bench.core.metrics import FLAVOURS
-from bench.core.outputs import check_output_dir, check_output_file, check_outside_stored, default_output
+from bench.core.outputs import (
+    check_output_dir,
+    check_output_file,
+    check_outside_stored,
+    default_output,
+    describe_contents,
+)
+from bench.core.processes import MAX_PROCESSES, max_processes
 from bench.core.registry import list_datasets, list_methods
 from bench.core.schema import Sample
+from bench.core.unit_write import UnitFile, bytes_file, text_file, write_unit
 from bench.core.validate import dumps_strict
 from bench.inputs.raster import RASTER_PRESETS
 from bench.train_config import InputsMode
@@ -81,16 +89,6 @@ def _float_in(
 
 SEED = _int_at_least(0)
 POSITIVE_INT = _int_at_least(1)
-# More processes than this only thrash: a pool over scenes or runs gains nothing past the
-# CPUs it may use, and 64 bounds the fork count on a many-core host.
-MAX_PROCESSES = 64
-
-
-def max_processes() -> int:
-    """The most worker processes an option may ask for: the CPUs this process may run on,
-    at most `MAX_PROCESSES`."""
-    return max(1, min(MAX_PROCESSES, len(os.sched_getaffinity(0))))
-
 
 # `--jobs auto`: one training process per CPU, at most this many (each holds about 1.2 GB on
 # the embedded profile, measured: 8 fit a 16 GB laptop).
@@ -205,8 +203,11 @@ def _open_adapter(args: argparse.Namespace, split: str | None = None) -> Any:
 def cmd_data_generate(args: argparse.Namespace) -> int:
     """`data generate`: write the embedded dataset into `--out` (a folder the suite owns) and
     print its manifest; with `--dataset argoverse1 --train N --val M`, a generated Argoverse
-    1.1 tree of that size instead (`adapters.synthetic.argoverse1_scale`)."""
+    1.1 tree of that size instead (`adapters.synthetic.argoverse1_scale`). Replacing a folder
+    of the suite's says what it held, on stderr once it is replaced."""
     check_output_dir(args.out, "embedded_dataset")
+    # described before the work, said after it: a failed command prints its error line only
+    replaced = describe_contents(args.out) if args.out.is_dir() and any(args.out.iterdir()) else None
     sized = args.train is not None or args.val is not None
     if args.dataset is None:
         if sized or args.workers != 1:
@@ -227,10 +228,14 @@ def cmd_data_generate(args: argparse.Namespace) -> int:
             workers=args.workers,
             progress=sys.stderr.isatty(),
         )
-        if not args.json:
-            print(f"wrote a generated Argoverse 1.1 tree to {args.out}: {manifest}")
-            return 0
-    print(dumps_strict(manifest, indent=2) if args.json else f"wrote the embedded dataset to {args.out}: {manifest}")
+    if replaced is not None:
+        print(f"replaced {args.out}, which held {replaced} (written by trajset-bench)", file=sys.stderr)
+    if args.json:
+        print(dumps_strict(manifest, indent=2))
+    elif args.dataset is not None:
+        print(f"wrote a generated Argoverse 1.1 tree to {args.out}: {manifest}")
+    else:
+        print(f"wrote the embedded dataset to {args.out}: {manifest}")
     return 0
 
 
@@ -340,7 +345,7 @@ def cmd_eval_run(args: argparse.Namespace) -> int:
 
 def _submission_writer(args: argparse.Namespace) -> Path | None:
     """`eval --write-submission FILE`: checked before any work (with --method, on Argoverse 2,
-    a `.parquet` file that may be written)."""
+    a `.parquet` file that may be written: new, or a submission the suite wrote)."""
     path: Path | None = args.write_submission
     if path is None:
         return None
@@ -351,6 +356,9 @@ def _submission_writer(args: argparse.Namespace) -> Path | None:
     if path.suffix != ".parquet":
         raise BenchError("--write-submission needs a .parquet file name", path=path)
     check_output_file(path, dataroots=_dataroots(args), flag="--write-submission")
+    from bench.av2_submission import check_submission_output
+
+    check_submission_output(path)
     return path
 
 
@@ -556,7 +564,6 @@ def cmd_table(args: argparse.Namespace) -> int:
         read_csv,
         reproduction_report,
         tolerance_report,
-        write_table,
     )
 
     if args.list:
@@ -634,23 +641,33 @@ def cmd_table(args: argparse.Namespace) -> int:
     )
     errors = per_sample.from_records(spec, rows)
     text = per_sample.add_interval_columns(spec, format_rows(spec, rows), errors)
-    write_table(out, text)
-    per_sample.write(errors_path, spec.name, [c for c, _ in spec.metrics], errors)
-    sys.stdout.write(text)
-    print(f"wrote {out} and its per-sample errors {errors_path.name}", file=sys.stderr)
     import csv
     import io
 
     written = list(csv.DictReader(io.StringIO(text)))
     cells = paper_cells(written, spec)
     title = f"{spec.latex_label} ({args.profile} profile)"
-    write_table_image(image_path, title, written, [c for c, _ in spec.metrics], paper_lookup(cells))
+    metric_columns = [c for c, _ in spec.metrics]
+    # the CSV, its per-sample errors, its picture (and the report) are one unit: all or none
+    unit = [
+        text_file(out, text),
+        bytes_file(errors_path, per_sample.encode(spec.name, metric_columns, errors), ".npz"),
+        UnitFile(
+            image_path,
+            lambda tmp: write_table_image(tmp, title, written, metric_columns, paper_lookup(cells)),
+            ".png",
+        ),
+    ]
+    if roots:
+        unit.append(text_file(report_path, reproduction_report(cells)))
+    write_unit(unit, mark="tables")
+    sys.stdout.write(text)
+    print(f"wrote {out} and its per-sample errors {errors_path.name}", file=sys.stderr)
     print(f"wrote {image_path}", file=sys.stderr)
     if golden is not None:
         _write_golden(golden, text)
     if not roots:
         return 0
-    write_table(report_path, reproduction_report(cells))
     outside = [c for c in cells if not c.within]
     for c in outside:
         print(

@@ -28,7 +28,8 @@ import numpy as np
 
 from bench.core.errors import DataFormatError, MissingDataError, OutputError, UnknownNameError
 from bench.core.outputs import check_not_dataroot, check_output_file, read_marker
-from bench.tables import EMBEDDED_EPOCHS, FLOAT_FORMAT, Row, read_csv, row_config, write_table
+from bench.core.unit_write import UnitFile, text_file, write_unit
+from bench.tables import EMBEDDED_EPOCHS, FLOAT_FORMAT, Row, read_csv, row_config
 
 if TYPE_CHECKING:
     from bench.core.typing import NDArrayAny
@@ -782,10 +783,11 @@ def check_figure_output(spec: FigureSpec, out_dir: Path, *, dataroots: Sequence[
 
 
 def write_figure(result: FigureResult, out_dir: Path) -> tuple[Path, Path]:
-    """Write the figure's CSV (atomically) and PNG (`bench.plots`, atomically) into `out_dir`."""
+    """Write the figure's CSV and PNG (`bench.plots`) into `out_dir` as one unit
+    (`bench.core.unit_write`): both replace their earlier versions, or neither does; a folder
+    this call creates is marked as the suite's."""
     csv_path, png_path = figure_paths(result.spec, out_dir)
-    write_table(csv_path, format_figure(result))
-    result.draw(png_path)
+    write_unit([text_file(csv_path, format_figure(result)), UnitFile(png_path, result.draw, ".png")], mark="tables")
     return csv_path, png_path
 
 

@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING, Any, Final, Literal
 
 from bench.core.atomic import write_text_atomic
 from bench.core.errors import BenchError, DataFormatError, MissingDataError, OutputError, UnknownNameError
-from bench.core.outputs import check_not_dataroot, check_output_file, read_marker, write_marker
+from bench.core.outputs import check_not_dataroot, check_output_file, read_marker
+from bench.core.unit_write import text_file, write_unit
 
 if TYPE_CHECKING:
     from bench.train_config import TrainConfig
@@ -564,11 +565,9 @@ def check_table_output(path: Path, *, dataroots: Sequence[Path | str | None] = (
 
 
 def write_table(path: Path, text: str) -> None:
-    """Write a table CSV atomically; a folder this call creates is marked as the suite's."""
-    created = not path.parent.exists()
-    write_text_atomic(path, text)
-    if created:
-        write_marker(path.parent, "tables")
+    """Write a table CSV atomically (`bench.core.unit_write`: a refusal of the file system is
+    one line naming the file); a folder this call creates is marked as the suite's."""
+    write_unit([text_file(path, text)], mark="tables")
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

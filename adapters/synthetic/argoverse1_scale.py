@@ -46,7 +46,7 @@ from adapters.synthetic.town import Town, build_town
 from bench.core.atomic import atomic_dir
 from bench.core.errors import BenchError
 from bench.core.kinematics import MOVING_DISPLACEMENT_M
-from bench.core.outputs import check_output_dir
+from bench.core.outputs import check_output_dir, record_files
 from bench.core.typing import NDArrayAny, NDArrayBool, NDArrayFloat
 
 SCALE_GENERATOR_VERSION: Final = 1
@@ -236,7 +236,8 @@ def generate_argoverse1(
     `out/map_files/` (both cities), plus a manifest; returns the manifest.
 
     The tree is written into a temporary sibling and renamed into place; `out` must be new,
-    empty or a folder the suite generated (marked `embedded_dataset`). The same `seed`
+    empty or a folder the suite generated (marked `embedded_dataset`, holding only the files
+    it recorded writing: `bench.core.outputs.check_recorded_files`). The same `seed`
     gives the same bytes whatever `workers`.
     """
     out = Path(out)
@@ -269,4 +270,5 @@ def generate_argoverse1(
             "argoverse1": counts,
         }
         (tmp / SCALE_MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+        record_files(tmp, "embedded_dataset")  # so a later replacement can refuse a file a user added
     return manifest

@@ -13,7 +13,7 @@ from adapters.synthetic.argoverse2_writer import write_argoverse2
 from adapters.synthetic.nuscenes_writer import write_nuscenes
 from adapters.synthetic.town import build_town
 from bench.core.atomic import atomic_dir
-from bench.core.outputs import check_output_dir, read_marker, write_marker
+from bench.core.outputs import check_output_dir, read_marker, record_files, write_marker
 
 GENERATOR_VERSION: Final = 1
 MANIFEST: Final = "trajset_embedded.json"
@@ -23,7 +23,8 @@ def generate(out: Path, seed: int = 0) -> dict[str, object]:
     """Write `out/{nuscenes,argoverse1,argoverse2}` and a manifest; returns the manifest.
 
     Everything is written into a temporary sibling folder first and renamed into place,
-    so an interrupted run leaves no half-written dataset.
+    so an interrupted run leaves no half-written dataset. The files written are recorded
+    (`bench.core.outputs.record_files`), so a later replacement refuses a file a user added.
     """
     out = Path(out)
     if (out / MANIFEST).is_file() and read_marker(out) is None:
@@ -38,6 +39,7 @@ def generate(out: Path, seed: int = 0) -> dict[str, object]:
             "argoverse2": write_argoverse2(town, tmp / "argoverse2", seed),
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+        record_files(tmp, "embedded_dataset")
     return manifest
 
 

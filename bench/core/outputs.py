@@ -6,6 +6,11 @@ The rules, one place for every command:
   carries a marker file, `.trajset-bench.json`, naming its kind and format version. The suite
   replaces or writes into an existing folder only when it carries the marker of the same
   kind, or is empty. Anything else is refused with one line and nothing is touched.
+- A folder the suite writes whole (a dataset from `data generate`) also records the files it
+  wrote, in its marker (`files`: relative path -> size in bytes; `record_files`). Such a
+  folder is replaced only while it holds those files and no other: a file a user added
+  beside them, or one whose size changed, is refused by name, since replacing the folder
+  would delete it. A folder written before the suite kept the record is replaced as before.
 - No output may equal, lie inside or contain a dataroot: a user's dataset is never written to.
 - Output locations are checked before the work (the parent is a folder, the path is not of
   the wrong type), so a long computation never ends in a failed write.
@@ -19,7 +24,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Final, Literal
 
@@ -32,9 +37,38 @@ MARKER_FORMAT: Final = 1
 FolderKind = Literal["embedded_dataset", "feature_cache", "run", "tables", "sample_cache"]
 
 
-def write_marker(folder: Path, kind: FolderKind) -> None:
-    """Mark `folder` as created by the suite, as a folder of `kind`."""
-    (Path(folder) / MARKER_NAME).write_text(json.dumps({"kind": kind, "format": MARKER_FORMAT}) + "\n")
+def write_marker(folder: Path, kind: FolderKind, *, files: Mapping[str, int] | None = None) -> None:
+    """Mark `folder` as created by the suite, as a folder of `kind`; `files` records what the
+    suite wrote there (`record_files`). Without `files`, a record already in a marker of the
+    same kind is kept: `atomic_dir` marks the folder again after its writer recorded it."""
+    path = Path(folder) / MARKER_NAME
+    if files is None and read_marker(folder) == kind:
+        try:
+            files = _marker_files(path)
+        except ValueError:
+            files = None  # a damaged record vouches for nothing: the folder is marked without one
+    if files is None:
+        path.write_text(json.dumps({"kind": kind, "format": MARKER_FORMAT}) + "\n")
+        return
+    record = {"kind": kind, "format": MARKER_FORMAT, "files": dict(sorted(files.items()))}
+    path.write_text(json.dumps(record, separators=(",", ":")) + "\n", encoding="utf-8")
+
+
+def _marker_files(path: Path) -> dict[str, int] | None:
+    """The `files` record of the marker at `path`: None when it has none; `ValueError` when
+    it is not a mapping of relative path to size."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError:
+        return None
+    files = data.get("files") if isinstance(data, dict) else None
+    if files is None:
+        return None
+    if not isinstance(files, dict) or not all(
+        isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool) for k, v in files.items()
+    ):
+        raise ValueError("its files record is not a mapping of path to size")
+    return {str(k): int(v) for k, v in files.items()}
 
 
 def read_marker(folder: Path) -> str | None:
@@ -47,6 +81,82 @@ def read_marker(folder: Path) -> str | None:
         return None
     kind = data.get("kind") if isinstance(data, dict) else None
     return kind if isinstance(kind, str) else None
+
+
+def _listing(folder: Path) -> dict[str, int]:
+    """Every file under `folder` (links not followed), as `/`-joined relative path -> size in
+    bytes; the suite's own marker is left out."""
+    out: dict[str, int] = {}
+    stack = [(Path(folder), "")]
+    while stack:
+        here, prefix = stack.pop()
+        with os.scandir(here) as entries:
+            for entry in entries:
+                rel = prefix + entry.name
+                if entry.is_dir(follow_symlinks=False):
+                    stack.append((Path(entry.path), rel + "/"))
+                else:
+                    out[rel] = entry.stat(follow_symlinks=False).st_size
+    out.pop(MARKER_NAME, None)
+    return out
+
+
+def record_files(folder: Path, kind: FolderKind) -> None:
+    """Mark `folder` as `kind` with a record of every file now under it (see the module
+    docstring), so that replacing the folder later can tell the files the suite wrote from
+    files a user added. Call it when the folder is complete, before it is renamed into place."""
+    write_marker(folder, kind, files=_listing(folder))
+
+
+def _recorded_files(path: Path, flag: str) -> dict[str, int] | None:
+    """The record of the files the suite wrote into `path`, None when it keeps none."""
+    try:
+        return _marker_files(path / MARKER_NAME)
+    except ValueError:  # the kind was readable, the record is not: the suite cannot vouch for the files
+        raise OutputError(
+            f"{flag}: the record of the files trajset-bench wrote there ({MARKER_NAME}) is damaged, so the suite "
+            "cannot tell them from yours; move your files out, or remove the folder yourself",
+            path=path,
+        ) from None
+
+
+def check_recorded_files(path: Path, *, flag: str = "--out") -> None:
+    """Refuse (`OutputError` naming the first such file) a suite folder that holds a file the
+    suite did not write, or one whose size changed since; a folder without a record passes."""
+    path = Path(path)
+    recorded = _recorded_files(path, flag)
+    if recorded is None:
+        return
+    try:
+        now = _listing(path)
+    except OSError as exc:
+        raise OutputError(f"cannot read the folder ({exc.strerror or exc})", path=path) from None
+    added = sorted(set(now) - set(recorded))
+    if added:
+        raise OutputError(
+            f"{flag} holds {len(added)} file(s) trajset-bench did not write there (first: {added[0]}); replacing "
+            "the folder would delete them, so move them out or choose another location",
+            path=path,
+        )
+    changed = sorted(k for k in now.keys() & recorded.keys() if now[k] != recorded[k])
+    if changed:
+        raise OutputError(
+            f"{flag}: {changed[0]} changed since trajset-bench wrote it ({len(changed)} file(s) changed); "
+            "replacing the folder would lose the change, so copy it elsewhere or choose another location",
+            path=path,
+        )
+
+
+def describe_contents(folder: Path) -> str:
+    """What a folder holds, for the note that says what is replaced: `N files in a/, b/, c.json`."""
+    folder = Path(folder)
+    try:
+        count = len(_listing(folder))
+        top = sorted(e.name + ("/" if e.is_dir() else "") for e in folder.iterdir() if e.name != MARKER_NAME)
+    except OSError as exc:
+        return f"a folder that cannot be listed ({exc.strerror or exc})"
+    shown = ", ".join(top[:6]) + (f", ... ({len(top) - 6} more)" if len(top) > 6 else "")
+    return f"{count} file{'s' if count != 1 else ''} in {shown}" if top else "nothing"
 
 
 def output_root() -> Path:
@@ -140,7 +250,8 @@ def check_output_dir(
 
 
 def check_replaceable_dir(path: Path, kind: FolderKind, *, flag: str = "--out") -> None:
-    """Refuse unless `path` is absent, an empty folder, or a folder marked as `kind`."""
+    """Refuse unless `path` is absent, an empty folder, or a folder marked as `kind` that holds
+    only the files the suite recorded writing there (`check_recorded_files`)."""
     path = Path(path)
     if not path.exists():
         return
@@ -148,6 +259,7 @@ def check_replaceable_dir(path: Path, kind: FolderKind, *, flag: str = "--out") 
         raise OutputError(f"{flag} exists and is not a folder", path=path)
     found = read_marker(path)
     if found == kind:
+        check_recorded_files(path, flag=flag)
         return
     try:
         empty = not any(path.iterdir())
