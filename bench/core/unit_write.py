@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from bench.core.atomic import atomic_path, remove_empty
+from bench.core.atomic import atomic_path, remove_empty, temporary_prefix
 from bench.core.errors import OutputError
 from bench.core.outputs import MARKER_NAME, FolderKind, write_marker
 
@@ -138,7 +138,8 @@ def _prepare_renames(
     for f in files:
         if not f.path.is_file():
             continue
-        backup = f.path.with_name(f".{f.path.name}.old-{os.getpid()}")
+        # named as atomic.py names its temporaries, so the next writer sweeps it if we die here
+        backup = f.path.with_name(temporary_prefix(f.path).replace(".tmp-", ".old-", 1) + "unit")
         with contextlib.suppress(FileNotFoundError):
             backup.unlink()  # a leftover of an earlier process with this pid
         progress.current = f.path
