@@ -238,23 +238,32 @@ def check_method(
 def check_run(run_dir: Path, *, raise_on_failure: bool = True) -> list[CheckResult]:
     """`check_method` on a finished run of a learned method (the registered method `run`,
     `methods.trained.TrainedMethod`), under the protocol it was trained for, on embedded
-    samples with their maps. A learned method is checked this way: through what it learned."""
+    samples with their maps. A learned method is checked this way: through what it learned.
+    A run that cannot be loaded raises the `BenchError` naming its file before any check
+    runs (bad input, not a failed check)."""
     from bench.core.errors import BenchError
     from bench.core.jsonio import read_json_object
+    from bench.core.protocols import get_protocol
     from bench.core.registry import get_method
     from bench.datasets import open_dataset
     from bench.training.rundir import RunDir
 
-    meta = read_json_object(RunDir(Path(run_dir)).meta, what="run metadata")
+    meta_path = RunDir(Path(run_dir)).meta
+    meta = read_json_object(meta_path, what="run metadata")
     protocol = meta.get("protocol")
-    if protocol not in PROTOCOL_SPLITS:
+    if not isinstance(protocol, str) or protocol not in PROTOCOL_SPLITS:
         raise BenchError(
             f"the run predicts under the {protocol!r} protocol; check_run checks {', '.join(PROTOCOL_SPLITS)} runs",
-            path=run_dir,
+            path=meta_path,
         )
     loader = open_dataset(protocol, None, PROTOCOL_SPLITS[protocol]).load_map
+    method = get_method("run")
+    # Load the run once before any check: a run that cannot be read (a missing, truncated or
+    # other-config final.pt, a bad config.json) is bad input, one line naming the file, not
+    # a failure of every check that would construct it.
+    method(get_protocol(protocol), run_dir=Path(run_dir), map_loader=loader)
     return check_method(
-        get_method("run"),
+        method,
         options={"run_dir": Path(run_dir), "map_loader": loader},
         protocols=(protocol,),
         raise_on_failure=raise_on_failure,

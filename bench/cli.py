@@ -11,6 +11,7 @@ import json
 import math
 import os
 import sys
+import traceback
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, NoReturn, cast, get_args
@@ -115,6 +116,16 @@ def _process_count(text: str) -> int:
             f"{value} processes: at most {max_processes()} here (the CPUs this process may use, at most {MAX_PROCESSES})"
         )
     return value
+
+
+def run_store_path(text: str) -> Path:
+    """An argparse type: the run store's folder (`--runs`); an empty path is refused rather
+    than read as the current folder, which would fill it with runs."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(
+            "an empty path; name the run store's folder, or leave --runs out for the default"
+        )
+    return Path(text)
 
 
 METRES = _float_in(0.0, 1e6, unit=" m")
@@ -860,6 +871,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(e.g. soft_cover=examples.soft_cover:SoftCoverHead; MODULE may be importable from the current folder); "
         "repeatable",
     )
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="on an error, print the traceback (of a registered method that raised, its own) before the "
+        "one-line message",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     data = sub.add_parser("data", help="generate or inspect datasets")
@@ -1130,7 +1147,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     table.add_argument(
         "--runs",
-        type=Path,
+        type=run_store_path,
         default=None,
         help="run store for the learned rows (default $TRAJSET_BENCH_RUNS or $TRAJSET_BENCH_CACHE/runs); "
         "a model is trained once and found again",
@@ -1228,18 +1245,47 @@ def _register(items: Sequence[str]) -> None:
         register(name, target)
 
 
+def _global_options(argv: Sequence[str]) -> argparse.Namespace:
+    """`--register` and `--debug`, read before the parser is built: a registered method must
+    be among the choices of every option that takes a method name (`eval --method`), and
+    those choices are fixed when the parser is built. Only the exact spellings count here
+    (no abbreviations), so a subcommand's own option is never taken for one."""
+    early = OneLineParser(prog="trajset-bench", add_help=False, allow_abbrev=False)
+    early.add_argument("--register", action="append", default=[])
+    early.add_argument("--debug", action="store_true")
+    known, _ = early.parse_known_args(argv)
+    return known
+
+
+def _report(exc: BenchError, debug: bool) -> None:
+    """The error `exc` on stderr: with `--debug` its traceback first (with the chained
+    exception of the user's code that caused it), then the one line."""
+    if debug:
+        traceback.print_exception(exc)
+    print(f"trajset-bench: error: {exc.one_line()}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        early = _global_options(argv)
+    except SystemExit as exc:  # `--register` without a value, already printed on one line (2)
+        return exc.code if isinstance(exc.code, int) else EXIT_USER_ERROR
+    try:
+        _register(early.register)
+    except BenchError as exc:
+        _report(exc, early.debug)
+        return EXIT_USER_ERROR
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error, already printed on one line (2)
         return exc.code if isinstance(exc.code, int) else EXIT_USER_ERROR
     try:
-        _register(args.register)
         return int(args.func(args))
     except BenchError as exc:
-        print(f"trajset-bench: error: {exc.one_line()}", file=sys.stderr)
+        _report(exc, args.debug)
         return EXIT_USER_ERROR
     except OSError as exc:  # the file system refused a path: read-only, full disk, a file where a folder belongs
         where = f"{exc.filename}: " if exc.filename else ""

@@ -12,6 +12,12 @@ from bench.core.errors import BenchError, OutputError
 from bench.core.outputs import check_output_file, read_marker
 
 MARKDOWN_TAG: Final = "<!-- written by trajset-bench compare -->"
+CHECK_EXIT_CODES: Final = (
+    "exit status: 0 when every check passed; 1 when the checks ran and one or more failed (its FAIL lines "
+    "say which); 2, with one error line and no check run, when the input cannot be read: an unknown or "
+    "unimportable method, --method run without a run, or a run folder that is not a complete run of this "
+    "code (a missing, truncated or other-config final.pt, a bad config.json or run.json)"
+)
 COMPARE_HEADER: Final = ("block", "rank", "yours")
 
 
@@ -241,10 +247,14 @@ def cmd_leaderboard_show(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    """`check`: run `check_method` on a registered method, or `check_run` on a trained run; exit 1 on a failure."""
+    """`check`: run `check_method` on a registered method, or `check_run` on a trained run;
+    exit 1 when a check ran and failed, 2 (one line, as for any bad input) when what is
+    to be checked cannot be read (`CHECK_EXIT_CODES`)."""
     from bench.checks import check_method, check_run
     from bench.core.registry import LEARNED, get_method
 
+    if args.method == "run":
+        raise BenchError("--method run is a trained run's method: check the run with --run DIR")
     if args.method in LEARNED:
         raise BenchError(
             f"{args.method!r} is a learned method: it is checked through a trained run, "
@@ -264,13 +274,16 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: Any) -> None:
     """Add `check`, `compare` and `leaderboard` to the CLI's subparsers."""
-    from bench.cli import POSITIVE_INT, SEED
+    from bench.cli import POSITIVE_INT, SEED, run_store_path
     from bench.tables import TABLES
 
     datasets = ("argoverse1", "nuscenes", "argoverse2")
     chk = sub.add_parser(
         "check",
         help="run the public method checks (bench.check_method) on a method, or on a trained run of a learned one",
+        description="Run the public method checks (bench.check_method) on a registered method, or on a finished "
+        "run of a learned one, and print one ok/FAIL line per check.",
+        epilog=CHECK_EXIT_CODES,
     )
     which = chk.add_mutually_exclusive_group(required=True)
     which.add_argument("--method", help="a registered (non-learned) method; yours: trajset-bench --register")
@@ -305,7 +318,9 @@ def add_parsers(sub: Any) -> None:
     cmp.add_argument("--split", action="append", metavar="DATASET=SPLIT", help="override a block's split (repeatable)")
     cmp.add_argument("--seed", type=SEED, default=None, help="one training seed (default: the table's own)")
     cmp.add_argument("--seeds", type=SEED, nargs="+", default=None, metavar="SEED", help="training seeds to average")
-    cmp.add_argument("--runs", type=Path, default=None, help="run store (default $TRAJSET_BENCH_RUNS or the cache's)")
+    cmp.add_argument(
+        "--runs", type=run_store_path, default=None, help="run store (default $TRAJSET_BENCH_RUNS or the cache's)"
+    )
     cmp.add_argument(
         "--leaderboard", type=Path, default=None, help="leaderboard CSV (default results/leaderboards/<table>.csv)"
     )

@@ -28,7 +28,8 @@ from bench.core.bootstrap import (
     paired_difference,
     percentile_interval,
 )
-from bench.core.errors import BenchError, UnknownNameError
+from bench.core.errors import BenchError, DataFormatError, UnknownNameError
+from bench.core.jsonio import json_kind
 from bench.core.typing import NDArrayFloat
 from bench.leaderboards import (
     PAPER_DATA,
@@ -141,6 +142,8 @@ def method_rows(
 
     assert candidate.method is not None
     name = candidate.method
+    if name == "run":  # the method of a trained run needs the run's folder, which --run gives
+        raise BenchError("--method run scores a trained run: pass --run DIR instead")
     if name not in METHODS and name not in LEARNED:
         known = ", ".join(sorted({*METHODS, *LEARNED} - {"run"}))
         raise UnknownNameError(f"unknown method {name!r}; known: {known} (a method of your own: --register)")
@@ -161,11 +164,17 @@ def method_rows(
     return _as_rows(spec, records, f"compare --method {name}")
 
 
-def _run_dataroot(meta: dict[str, Any]) -> str | None:
-    """A run's dataroot, None when it is the embedded dataset."""
+def _run_dataroot(meta: dict[str, Any], path: Path) -> str | None:
+    """A run's dataroot, None when it is the embedded dataset (`path`: the run.json it comes
+    from, named when its `data_identity` is not an object)."""
     from adapters.synthetic.generate import default_dataroot
 
-    if meta.get("data_identity", {}).get("data") == "embedded":
+    identity = meta.get("data_identity", {})
+    if not isinstance(identity, dict):
+        raise DataFormatError(
+            f"run metadata: data_identity is a JSON {json_kind(identity)}, expected object", path=path
+        )
+    if identity.get("data") == "embedded":
         return None
     root = Path(meta["dataroot"]).expanduser().resolve()
     return None if root.parent == default_dataroot().resolve() else str(root)
@@ -176,19 +185,24 @@ def run_rows(spec: TableSpec, run: Path) -> Scored:
     from bench.core.jsonio import read_json_object
     from bench.datasets import data_id, open_dataset
     from bench.training import evaluate_run
-    from bench.training.rundir import RunDir, read_run_config
+    from bench.training.rundir import RUN_META, RunDir, read_run_config
 
     run_dir = RunDir(Path(run))
-    meta = read_json_object(run_dir.meta, what="run metadata")
+    meta = read_json_object(run_dir.meta, RUN_META, what="run metadata")
     config = read_run_config(run_dir.config)
-    if meta.get("dataset") not in {d.dataset for d in spec.datasets}:
+    if meta["dataset"] not in {d.dataset for d in spec.datasets}:
         raise BenchError(
-            f"the run is on {meta.get('dataset')!r}; table {spec.name} has blocks "
+            f"the run is on {meta['dataset']!r}; table {spec.name} has blocks "
             f"{', '.join(d.dataset for d in spec.datasets)}",
-            path=run_dir.root,
+            path=run_dir.meta,
         )
-    root = _run_dataroot(meta)
-    adapter = open_dataset(meta["dataset"], root, meta["val_split"])
+    root = _run_dataroot(meta, run_dir.meta)
+    try:
+        adapter = open_dataset(meta["dataset"], root, meta["val_split"])
+    except BenchError as exc:  # the data run.json records: moved, or the file was edited
+        raise BenchError(
+            f"the validation data this run records cannot be opened: {exc.one_line()}", path=run_dir.meta
+        ) from exc
     result = evaluate_run(run_dir.root, flavour=spec.flavour, ks=spec.ks)
     label = Row(run_dir.root.name, config.method, set_param=_set_param(config))
     record = base_record(spec, label, adapter, root, (config.seed,), data_id(adapter, root))

@@ -16,7 +16,14 @@ from typing import Any, cast
 
 import numpy as np
 
-from bench.core.errors import DataFormatError, MissingDataError, NonFiniteError, SubmissionError
+from bench.core.errors import (
+    BenchError,
+    DataFormatError,
+    MethodError,
+    MissingDataError,
+    NonFiniteError,
+    SubmissionError,
+)
 from bench.core.method import Method, PredictionBatch
 from bench.core.metrics import DEFAULT_KS
 from bench.core.registry import get_method
@@ -138,7 +145,62 @@ def make_method(adapter: Any, method_name: str, *, seed: int = 0, options: dict[
     kwargs = dict(options or {})
     if getattr(cls, "needs_maps", False):
         kwargs.setdefault("map_loader", adapter.load_map)
-    return cast(Method, cls(adapter.protocol, seed=seed, **kwargs))
+    try:
+        return cast(Method, cls(adapter.protocol, seed=seed, **kwargs))
+    except BenchError:
+        raise  # already one line naming the file (a run folder that is not a run)
+    except Exception as exc:  # noqa: BLE001 - a method's own failure is named, its traceback kept for --debug
+        raise MethodError(
+            f"method {method_name!r} raised {_exception_line(exc)} when constructed for the "
+            f"{adapter.protocol.name} protocol",
+            dataset=adapter.name,
+        ) from exc
+
+
+# The longest exception message quoted in a one-line error (a method may raise with a page of text).
+MAX_QUOTED_CHARS = 300
+
+
+def _exception_line(exc: BaseException) -> str:
+    """`TypeName: message`, on one line and at most `MAX_QUOTED_CHARS` of the message."""
+    text = " ".join(str(exc).split())
+    if len(text) > MAX_QUOTED_CHARS:
+        text = text[: MAX_QUOTED_CHARS - 3] + "..."
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def predict_named(
+    method: Method, method_name: str, batch: Sequence[Sample], first_index: int, adapter: Any
+) -> PredictionBatch:
+    """`method.predict(batch)`; an exception the method raises becomes one `MethodError`
+    naming the method and the sample: its index in the split's order and its key. The
+    batch (whose first sample has index `first_index`) is predicted again sample by sample
+    to find the first one that raises alone; when none does, the error names the batch."""
+    try:
+        out = method.predict(batch)
+    except BenchError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a method's own failure is named, its traceback kept for --debug
+        where = f"a batch of {len(batch)} samples (indices {first_index} to {first_index + len(batch) - 1})"
+        cause: BaseException = exc
+        for b, sample in enumerate(batch):
+            try:
+                method.predict([sample])
+            except Exception as alone:  # noqa: BLE001 - the same search, sample by sample
+                where, cause = f"sample {first_index + b} (key {sample.key})", alone
+                break
+        raise MethodError(
+            f"method {method_name!r} raised {_exception_line(cause)} while predicting {where} of "
+            f"{adapter.name}/{adapter.split}",
+            dataset=adapter.name,
+        ) from cause
+    if not isinstance(out, PredictionBatch):
+        raise MethodError(
+            f"method {method_name!r} returned {type(out).__name__} for samples {first_index} to "
+            f"{first_index + len(batch) - 1} of {adapter.name}/{adapter.split}, not a PredictionBatch",
+            dataset=adapter.name,
+        )
+    return out
 
 
 def evaluate_method(
@@ -167,10 +229,12 @@ def evaluate_method(
     start = time.perf_counter()
     method = make_method(adapter, method_name, seed=seed, options=method_options)
     scorer = Scorer(flavour=flavour, ks=ks, dac=dac, drivable=SplitRasters(adapter))
+    first_index = 0
     for batch in progress_bar(
         batched(adapter.samples(workers), BATCH_SIZE), None, f"{adapter.name}/{method_name}", progress
     ):
-        pred = method.predict(batch)
+        pred = predict_named(method, method_name, batch, first_index, adapter)
+        first_index += len(batch)
         keys = [s.key for s in batch]
         check_method_output(
             method_name,

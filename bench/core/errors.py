@@ -49,6 +49,12 @@ class UnknownNameError(BenchError):
     """An unknown method, dataset, split or flavour name."""
 
 
+class MethodError(BenchError):
+    """A method (a registered one of the user's, typically) raised while it was set up or
+    while it predicted: the message names the method and the sample, and the method's own
+    exception is chained (`trajset-bench --debug` prints its traceback)."""
+
+
 class SubmissionError(BenchError):
     """A prediction submission has wrong shapes, NaNs or bad probabilities."""
 
