@@ -265,3 +265,53 @@ def test_two_table_processes_on_one_store_give_the_same_csv(embedded_root, tmp_p
     assert first == second
     assert_no_non_finite(first)
     assert len([p for p in store.iterdir() if not p.name.startswith(".")]) == 1 and _temporaries(store) == []
+
+
+def test_a_full_disk_under_the_sample_cache_is_a_note_and_the_numbers_come(fresh_cache, cli, eval_cv, monkeypatch):
+    """ENOSPC while the optional cache is written: one note naming the file, the numbers all
+    the same, and no cache or temporary left."""
+    import errno
+
+    from bench.core import digest
+
+    reference = cli(eval_cv)
+    assert_success(reference)
+    monkeypatch.setenv("TRAJSET_BENCH_CACHE", str(fresh_cache.parent.parent / "full"))
+    real_write = digest.DigestingWriter.write
+    written = [0]
+
+    def full_disk(self, data):  # the file system, not a dependency: full after 64 KiB
+        if written[0] + len(data) > 64 * 1024:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        written[0] += len(data)
+        return real_write(self, data)
+
+    monkeypatch.setattr(digest.DigestingWriter, "write", full_disk)
+    again = cli(eval_cv)
+    assert_success(again)
+    assert _numbers(again.out) == _numbers(reference.out)
+    notes = again.err.strip().splitlines()
+    assert len(notes) == 1 and notes[0].startswith(NOTE) and "No space left on device" in notes[0]
+    assert "going on without the parsed-sample cache" in notes[0] and "samples" in notes[0]
+    samples = fresh_cache.parent.parent / "full" / "samples"
+    assert not samples.exists() or list(samples.iterdir()) == []
+
+
+def test_a_write_error_without_a_file_name_names_the_file(tmp_path, monkeypatch):
+    """A write to an open handle that fails (EFBIG, ENOSPC) carries no file name; the atomic
+    writer adds the path it was writing, for the one-line error."""
+    import errno
+
+    from bench.core import atomic
+
+    target = tmp_path / "out" / "table.csv"
+
+    def too_large(path, text):
+        with atomic.atomic_path(path) as tmp, tmp.open("w") as fh:
+            fh.write(text)
+            raise OSError(errno.EFBIG, "File too large")
+
+    with pytest.raises(OSError, match="File too large") as info:
+        too_large(target, "a,b\n")
+    assert info.value.filename == str(target) and info.value.strerror == "File too large"
+    assert not (tmp_path / "out").exists()  # the folder it made is gone, with the temporary
