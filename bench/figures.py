@@ -478,7 +478,7 @@ def predictions(run_dir: Path, split: str = "val") -> Predictions:
     _config, head, trunk, meta = load_trained(run_dir)
     cache_dir = run_dir / "features" / split
     cache = FeatureCache(cache_dir)
-    part = predict_cache(head, trunk, cache_dir, np.arange(len(cache)))
+    part = predict_cache(head, trunk, cache_dir, np.arange(len(cache)), verified=True)  # FeatureCache did
     poses = np.asarray(cache.poses)
     world = np.stack([agent_to_global(t, p[:2], float(p[2])) for t, p in zip(part["trajectories"], poses, strict=True)])
     adapter = open_dataset(meta["dataset"], meta["dataroot"], meta[f"{split}_split"])

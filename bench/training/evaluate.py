@@ -41,11 +41,12 @@ PREDICTION_KEYS = ("trajectories", "probabilities", "index")  # the rest of a pr
 
 @torch.no_grad()
 def predict_cache(
-    head: Any, trunk: Trunk, cache_dir: Path, indices: NDArrayAny, batch_size: int = 64
+    head: Any, trunk: Trunk, cache_dir: Path, indices: NDArrayAny, batch_size: int = 64, *, verified: bool = False
 ) -> dict[str, NDArrayAny]:
     """Top-10 agent-frame modes (metres), their probabilities, the sample indices and the
-    head's (N,) diagnostics for `indices` of a cache."""
-    data = CachedFeatures(cache_dir, indices)
+    head's (N,) diagnostics for `indices` of a cache. `verified`: the caller has checked the
+    cache's content digests already, so they are not hashed again."""
+    data = CachedFeatures(cache_dir, indices, verified=verified)
     out: dict[str, list[NDArrayAny]] = {}
     for batch in DataLoader(data, batch_size=batch_size, shuffle=False):
         traj, probs, diagnostics = decode_top_modes(head, trunk(normalise_images(batch["image"]), batch["state"]))
@@ -82,7 +83,7 @@ def evaluate_run(
         )
     log = read_training_log(run.log)
     indices = np.arange(len(cache))[ddp.rank :: ddp.world]
-    part = predict_cache(head, trunk, cache_dir, indices)
+    part = predict_cache(head, trunk, cache_dir, indices, verified=True)  # by repair_features
     if ddp.world > 1:
         gathered: list[Any] = [None] * ddp.world
         dist.all_gather_object(gathered, part)
