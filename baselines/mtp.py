@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 
 import torch
 
-from bench.train_config import AT_LEAST_ONE, NON_NEGATIVE, Bounds, TrainConfig
+from methods.config import AT_LEAST_ONE, NON_NEGATIVE, Bounds, TrainConfig
 from methods.head import Head
 from methods.losses import mtp_loss
 

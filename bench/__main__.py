@@ -1,5 +1,5 @@
 """`python -m bench` is the `trajset-bench` CLI."""
 
-from bench.cli import main
+from bench.cli.main import main
 
 raise SystemExit(main())

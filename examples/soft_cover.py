@@ -17,7 +17,7 @@ from typing import Annotated, Literal
 
 import torch
 
-from bench.train_config import POSITIVE, SetMethodConfig
+from methods.config import POSITIVE, SetMethodConfig
 from methods.head import Head
 from methods.losses import set_distances
 

@@ -8,7 +8,7 @@ from typing import Annotated, Final, Literal, get_args
 
 import torch
 
-from bench.train_config import POSITIVE, SetMethodConfig
+from methods.config import POSITIVE, SetMethodConfig
 from methods.head import Head
 from methods.losses import (
     avoid_nearby_weights,

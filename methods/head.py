@@ -1,6 +1,6 @@
 """The contract of a learned method's head: what the trunk outputs, its loss, and how raw
 outputs become ranked trajectories. The training harness (`bench.training`), `eval --run`
-and a run used as a method (`methods.trained`) use only this."""
+and a run used as a method (`bench.training.trained`) use only this."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any, ClassVar, Final
 
 import torch
 
-from bench.train_config import TrainConfig
+from methods.config import TrainConfig
 
 
 class Head(abc.ABC):
@@ -23,7 +23,7 @@ class Head(abc.ABC):
 
     name: ClassVar[str]
     needs_set: ClassVar[bool] = True
-    # the method's frozen config class, on `bench.train_config.TrainConfig` (its one home)
+    # the method's frozen config class, on `methods.config.TrainConfig` (its one home)
     config_class: ClassVar[type[TrainConfig]]
 
     def __init__(self, config: TrainConfig, trajectory_set: torch.Tensor | None, future_steps: int) -> None:
@@ -50,7 +50,7 @@ class Head(abc.ABC):
 
     def diagnostics(self, outputs: torch.Tensor) -> dict[str, Any]:
         """Named (B,) per-sample extras for evaluation (MultiPath: residual norms, metres),
-        which `bench.scoring.Scorer` averages over the split beside the metrics."""
+        which `bench.core.scoring.Scorer` averages over the split beside the metrics."""
         return {}
 
 

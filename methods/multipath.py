@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 import torch
 
-from bench.train_config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, SetMethodConfig
+from methods.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, SetMethodConfig
 from methods.head import Head
 from methods.losses import multipath_loss, offroad_bce
 

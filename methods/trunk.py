@@ -34,7 +34,7 @@ from torch import nn
 
 from bench.core.atomic import make_parents, remove_empty
 from bench.core.errors import DataFormatError, MissingDataError, UnknownNameError
-from bench.train_config import BACKBONES, IMAGENET_WEIGHTS, BackboneName, TrainConfig
+from methods.config import BACKBONES, IMAGENET_WEIGHTS, BackboneName, TrainConfig
 
 STATE_DIM: Final = 3
 # torchvision's weights enum per backbone; IMAGENET1K_V1 is the original ImageNet recipe

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from bench.datasets import open_dataset
-from bench.harness import evaluate_method
+from bench.evaluation.harness import evaluate_method
 
 pytestmark = pytest.mark.realdata
 

@@ -21,7 +21,7 @@ from adapters.synthetic.argoverse1_scale import (
 from adapters.synthetic.argoverse1_writer import CITY_OFFSET_M, EPISODE_S
 from adapters.synthetic.simulate import simulate_episode
 from adapters.synthetic.town import build_town
-from bench.cli import main
+from bench.cli.main import main
 from bench.core.errors import OutputError
 from bench.core.outputs import read_marker
 from tests.factories import tree_digest

@@ -17,12 +17,13 @@ import pytest
 from numpy.testing import assert_allclose
 
 from adapters.argoverse2_submission import read_av2_submission, write_av2_submission
-from bench.av2_submission import Av2SubmissionWriter
 from bench.core.errors import SubmissionError
 from bench.core.method import PredictionBatch
+from bench.core.scoring import Scorer
 from bench.datasets import open_dataset
-from bench.harness import evaluate_method, evaluate_submission, ground_truth
-from bench.scoring import Scorer
+from bench.evaluation.av2_parquet import Av2SubmissionWriter
+from bench.evaluation.harness import evaluate_method, ground_truth
+from bench.evaluation.submissions import evaluate_submission
 from tests.reliability.conftest import Result, Snapshot, assert_success, assert_user_error, run_cli
 
 EVAL_AV2 = ["eval", "--dataset", "argoverse2"]

@@ -1,4 +1,4 @@
-"""`bench.checks.check_method`: every registered method passes every named check, and a
+"""`bench.evaluation.checks.check_method`: every registered method passes every named check, and a
 method broken in one way fails exactly the check that names that way."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from baselines.constant_velocity import ConstantVelocity
-from bench.checks import MethodCheckError, check_method, check_samples
 from bench.core.method import PredictionBatch
 from bench.core.schema import Sample
+from bench.evaluation.checks import MethodCheckError, check_method, check_samples
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from bench.cli import build_parser, main
+from bench.cli.main import build_parser, main
 
 
 def run(args, capsys):
@@ -240,7 +240,7 @@ def test_unknown_method_and_dataset(capsys):
 def test_core_imports_without_torch_or_devkits():
     code = (
         "import sys, bench.core.schema, bench.core.metrics, bench.core.geometry, bench.core.protocols, bench.core.registry, bench.core.kinematics, "
-        "bench.harness, bench.tables, bench.cli, bench.inputs.raster, bench.inputs.mapcanvas, bench.inputs.trajsets, bench.inputs.feature_cache, "
+        "bench.evaluation.harness, bench.paper.tables, bench.cli.main, bench.inputs.raster, bench.inputs.mapcanvas, bench.inputs.trajsets, bench.inputs.feature_cache, "
         "bench.core.drivable; bad = [m for m in ('torch', 'nuscenes', 'av2') if m in sys.modules]; "
         "assert not bad, bad"
     )

@@ -10,9 +10,9 @@ import json
 
 import pytest
 
-from bench import leaderboards
-from bench.cli import main
-from bench.tables import MAIN
+from bench.cli.main import main
+from bench.leaderboards import boards as leaderboards
+from bench.paper.specs import MAIN
 
 
 def _compare(args, capsys):
@@ -148,7 +148,7 @@ def test_check_runs_the_public_checks_by_name(embedded_root, capsys):
     assert "ok   probabilities[nuscenes]" in out and "15 of 15 checks passed" in err
     assert main(["check", "--method", "covernet"]) == 2
     assert "checked through a trained run" in capsys.readouterr().err
-    assert bench.check_method.__module__ == "bench.checks" and callable(bench.check_run)
+    assert bench.check_method.__module__ == "bench.evaluation.checks" and callable(bench.check_run)
 
 
 @pytest.mark.parametrize(
@@ -248,7 +248,7 @@ def test_compare_with_seeds_pairs_the_seed_rows(embedded_root, tmp_path, capsys)
 
 
 def test_tied_ranks_share_a_place_across_a_chain():
-    from bench.compare import _tie_ranks
+    from bench.leaderboards.compare import _tie_ranks
 
     rows = [{"label": x} for x in "abcde"]
     ranking = [(1, rows[0]), (2, rows[1]), (3, rows[2]), (4, rows[3]), (None, rows[4])]
@@ -261,7 +261,7 @@ def test_tied_ranks_share_a_place_across_a_chain():
 
 
 def test_leaderboard_build_refuses_per_sample_errors_of_other_numbers(embedded_root, tmp_path, capsys):
-    from bench import per_sample
+    from bench.paper import per_sample
 
     stored = per_sample.read(per_sample.per_sample_path(leaderboards.leaderboard_path(MAIN)), MAIN)
     moved = [

@@ -18,10 +18,12 @@ from pathlib import Path
 
 import pytest
 
-from bench import leaderboards, tables
-from bench.cli import main
-from bench.figures import SETS, compare_figure, read_figure_csv
-from bench.tables import RESULTS_DIR, read_csv
+from bench.cli.main import main
+from bench.leaderboards import boards as leaderboards
+from bench.paper import tables
+from bench.paper.figures import compare_figure, read_figure_csv
+from bench.paper.specs import SETS, TABLES
+from bench.paper.tables import RESULTS_DIR, read_csv
 from tests.conftest import REPO, SHARED_DATA
 
 
@@ -164,8 +166,8 @@ def test_leaderboard_update_goldens_rewrites_the_stored_boards(cwd, stored, caps
         (["table", "main", "--datasets", "argoverse1"], "drop --datasets"),
         (["table", "sets", "--split", "argoverse1=val"], "drop --split"),
         (["table", "main", "--profile", "paper"], "paper profile has none"),
-        (["table", "test", "--dataroot", "argoverse1=EMBEDDED/argoverse1"], "python -m bench.nightly"),
-        (["table", "sets", "--dataroot", "argoverse1=EMBEDDED/argoverse1"], "python -m bench.nightly"),
+        (["table", "test", "--dataroot", "argoverse1=EMBEDDED/argoverse1"], "python -m bench.paper.nightly"),
+        (["table", "sets", "--dataroot", "argoverse1=EMBEDDED/argoverse1"], "python -m bench.paper.nightly"),
         (["leaderboard", "build", "main", "--out", "boards"], "drop --out"),
         (["table", "main"], "needs at least 5 seeds"),
         (["table", "main", "--seeds", "0", "1", "2", "3", "4", "--override", "epochs=1"], "drop --override"),
@@ -243,7 +245,7 @@ def _runnable(line: str, slow: bool) -> list[str] | None:
     argv = shlex.split(line)[1:]
     if trains and "train" in argv:
         argv += ["--epochs", "1"]
-    if trains and argv[0] == "table" and argv[1] in tables.TABLES:
+    if trains and argv[0] == "table" and argv[1] in TABLES:
         argv += ["--methods", "cv"]
     return argv
 

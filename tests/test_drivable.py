@@ -94,7 +94,7 @@ def test_offroad_rules_agree_with_nuscenes_devkit(embedded_root):
 
 
 def test_eval_reports_dac_and_refuses_without_map(embedded_root, shared_data, capsys):
-    from bench.cli import main
+    from bench.cli.main import main
 
     assert main(["eval", "--dataset", "argoverse1", "--method", "cv", "--json"]) == 0
     metrics = json.loads(capsys.readouterr().out)

@@ -1,4 +1,4 @@
-"""The paper figures (`bench.figures`): specs resolve and share runs with the tables, the
+"""The paper figures (`bench.paper.figures`): specs resolve and share runs with the tables, the
 machinery runs end to end on a tiny spec (one fraction, one seed, one epoch), the sets
 figure matches its golden copy, and the paper's directions hold on the stored goldens and
 (slow: `tox -e tables`) on the regenerated CSVs in $TABLES_DIR, as means over seeds."""
@@ -12,18 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.cli import main
+from bench.cli.main import main
 from bench.core.errors import OutputError
+from bench.core.png import PNG_SOFTWARE
 from bench.datasets import data_id, open_dataset
-from bench.figures import (
-    DAC,
-    FIGURE_COLUMNS,
-    FIGURES,
-    PNG_SOFTWARE,
-    PRETRAIN,
-    PROVENANCE_COLUMNS,
-    QUALITATIVE,
-    SETS,
+from bench.inputs.trajsets import coverage, futures_in_agent_frame
+from bench.paper.figures import (
     build_figure,
     check_figure_output,
     compare_figure,
@@ -32,11 +26,22 @@ from bench.figures import (
     grid_points,
     pick_scene,
     read_figure_csv,
-    seed_stats,
     write_figure,
 )
-from bench.inputs.trajsets import coverage, futures_in_agent_frame
-from bench.tables import MAIN, RESIDUALS, RESULTS_DIR, read_csv, row_config, table_names
+from bench.paper.specs import (
+    DAC,
+    FIGURE_COLUMNS,
+    FIGURES,
+    MAIN,
+    PRETRAIN,
+    PROVENANCE_COLUMNS,
+    QUALITATIVE,
+    RESIDUALS,
+    SETS,
+    seed_stats,
+    table_names,
+)
+from bench.paper.tables import RESULTS_DIR, read_csv, row_config
 
 GOLDEN = RESULTS_DIR / "embedded"
 

@@ -9,10 +9,11 @@ import io
 
 import pytest
 
-from bench import leaderboards
-from bench.cli import main
+from bench.cli.main import main
 from bench.core.errors import DataFormatError, OutputError
-from bench.tables import MAIN, TABLES, TEST, build_table, format_rows
+from bench.leaderboards import boards as leaderboards
+from bench.paper.specs import MAIN, TABLES, TEST
+from bench.paper.tables import build_table, format_rows
 
 
 def _rows(text: str) -> list[dict[str, str]]:

@@ -1,4 +1,4 @@
-"""One contract check suite over every registered method (`bench.checks.check_method`:
+"""One contract check suite over every registered method (`bench.evaluation.checks.check_method`:
 shapes, finite values, probabilities, determinism, no mutation, no ground-truth reads,
 batch independence, the registry name, under both protocols), and over the learned heads
 (shapes, probabilities, finite losses, seeds)."""
@@ -30,8 +30,8 @@ def options(embedded_root, tmp_path_factory):
         if name != "run":
             return {}
         pytest.importorskip("torch")
-        from bench.runs import ensure_run
-        from bench.train_config import make_config
+        from bench.training.store import ensure_run
+        from methods.config import make_config
 
         config = make_config(
             name="contract",
@@ -50,9 +50,9 @@ def options(embedded_root, tmp_path_factory):
 
 @pytest.mark.parametrize("name", sorted(METHODS))
 def test_method_contract(name, options):
-    """Every registered method passes `bench.checks.check_method` (every named check; a run
+    """Every registered method passes `bench.evaluation.checks.check_method` (every named check; a run
     under the protocol it was trained for, the baselines under both)."""
-    from bench.checks import CHECK_NAMES, check_method
+    from bench.evaluation.checks import CHECK_NAMES, check_method
 
     protocols = ("nuscenes",) if name == "run" else ("nuscenes", "argoverse1")
     results = check_method(get_method(name), options=options(name), protocols=protocols)
@@ -90,8 +90,8 @@ def test_learned_contract(name, feature_batch):
 
     import torch
 
-    from bench.train_config import make_config
     from bench.training import build_model
+    from methods.config import make_config
 
     ts, batch = feature_batch
     extra = {"mtp_modes": 3} if name == "mtp" else {"offroad_lambda": 1.0}

@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 
 @pytest.fixture(scope="module")
 def feature_dir(embedded_root, tmp_path_factory):
-    from bench.cli import main
+    from bench.cli.main import main
 
     out = tmp_path_factory.mktemp("features")
     assert main(["sets", "build", "--dataset", "argoverse1", "--epsilon", "2", "--out", str(out / "set.npz")]) == 0

@@ -18,8 +18,8 @@ def registered(monkeypatch):
 
 def test_its_config_is_its_own_class_and_validated(registered):
     from bench.core.errors import DataFormatError
-    from bench.train_config import config_from_dict, make_config
     from examples.soft_cover import SoftCoverConfig
+    from methods.config import config_from_dict, make_config
 
     config = make_config("soft_cover", temperature_m=0.5)
     assert type(config) is SoftCoverConfig and config.needs_set and config.set_epsilon_m == 2.0
@@ -30,14 +30,14 @@ def test_its_config_is_its_own_class_and_validated(registered):
 
 
 def test_it_fills_a_table_row_through_the_store(registered, embedded_root, tmp_path, monkeypatch):
-    from bench import tables
+    from bench.paper import specs, tables
 
     monkeypatch.setattr(tables, "EMBEDDED_EPOCHS", 1)
-    row = tables.Row("Soft CoverNet (eps = 3 m)", "soft_cover", (("set_epsilon_m", 3.0), ("raster", "tiny")), "eps=3")
-    (record,) = tables.build_table(tables.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
+    row = specs.Row("Soft CoverNet (eps = 3 m)", "soft_cover", (("set_epsilon_m", 3.0), ("raster", "tiny")), "eps=3")
+    (record,) = tables.build_table(specs.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
     assert record["method"] == "soft_cover" and record["samples"] == 100 and int(record["set_size"]) > 0
     assert 0 < record["minADE5"] <= record["minADE1"] < 20 and record["run_key"]
-    (again,) = tables.build_table(tables.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
+    (again,) = tables.build_table(specs.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
 
     def plain(r):
         return {k: v for k, v in r.items() if k != tables.PER_SAMPLE}

@@ -1,4 +1,4 @@
-"""The nightly real-subset check (`python -m bench.nightly`): it matches its stored goldens,
+"""The nightly real-subset check (`python -m bench.paper.nightly`): it matches its stored goldens,
 exits 1 on a tolerance break and skips absent data."""
 
 import csv
@@ -9,8 +9,9 @@ import pytest
 
 from adapters.argoverse2 import sample_split
 from adapters.scenarionet import scene_split
-from bench.nightly import GOLDEN_DIR, SUBSETS, main
-from bench.tables import COLUMNS, EXTRA_COLUMNS, PROVENANCE_COLUMNS, compare_to_golden, format_rows, seed_means
+from bench.paper.nightly import GOLDEN_DIR, SUBSETS, main
+from bench.paper.specs import COLUMNS, EXTRA_COLUMNS, PROVENANCE_COLUMNS
+from bench.paper.tables import compare_to_golden, format_rows, seed_means
 
 
 def test_absent_data_is_skipped_not_failed(tmp_path, capsys, monkeypatch):
@@ -91,7 +92,7 @@ LEARNED_SPEC = next(s.learned.spec for s in SUBSETS if s.name == "av2_sensor_log
 
 def _table(per_row_seeds):
     """A learned table's CSV rows, as `format_rows` writes them, from per-seed harness metrics:
-    {row label: [metrics of seed 0, seed 1, ...]} (`bench.tables.seed_means` makes the columns)."""
+    {row label: [metrics of seed 0, seed 1, ...]} (`bench.paper.tables.seed_means` makes the columns)."""
     rows = []
     for row in LEARNED_SPEC.rows:
         per_seed = per_row_seeds[row.label]

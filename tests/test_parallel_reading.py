@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from bench.cli import main
+from bench.cli.main import main
 from bench.core.errors import DataFormatError
 from bench.datasets import open_dataset
 from tests.factories import copy_av1_val, drop_a_neighbour_x

@@ -1,5 +1,5 @@
 """Per-sample errors: the scorer keeps the values whose means are its metrics, the tables
-store them beside their CSVs (`bench.per_sample`) without moving any number, and the
+store them beside their CSVs (`bench.paper.per_sample`) without moving any number, and the
 intervals come after the existing columns."""
 
 from __future__ import annotations
@@ -10,11 +10,13 @@ import io
 import numpy as np
 import pytest
 
-from bench import leaderboards, per_sample
-from bench.cli import main
+from bench.cli.main import main
 from bench.core.errors import DataFormatError
-from bench.scoring import Scorer
-from bench.tables import MAIN, PER_SAMPLE, TEST, build_table, format_rows
+from bench.core.scoring import Scorer
+from bench.leaderboards import boards as leaderboards
+from bench.paper import per_sample
+from bench.paper.specs import MAIN, PER_SAMPLE, TEST
+from bench.paper.tables import build_table, format_rows
 from tests.test_scoring import HalfPlaneMap, batch, dac
 
 

@@ -121,7 +121,7 @@ def test_agrees_with_nuscenes_devkit_input_representation(embedded_root):
 def test_cli_raster_writes_png_or_fails_cleanly(embedded_root, shared_data, tmp_path, capsys):
     import cv2
 
-    from bench.cli import main
+    from bench.cli.main import main
 
     out = tmp_path / "r.png"
     assert main(["raster", "--dataset", "nuscenes", "--index", "3", "--out", str(out), "--preset", "cpu"]) == 0

@@ -8,8 +8,8 @@ from dataclasses import replace
 
 import pytest
 
-from bench.runs import config_hash, data_identity, ensure_run, is_complete, run_dir_for, run_key
-from bench.train_config import make_config
+from bench.training.store import config_hash, data_identity, ensure_run, is_complete, run_dir_for, run_key
+from methods.config import make_config
 
 pytest.importorskip("torch")
 
@@ -17,7 +17,7 @@ TINY = make_config("covernet", name="store-test", raster="tiny", hidden=64, epoc
 
 
 def test_keys_change_with_config_data_and_code(monkeypatch, tmp_path):
-    import bench.runs
+    import bench.training.store
 
     key = run_key(TINY, None)
     assert key == run_key(TINY, None) and len(key) == 16
@@ -25,7 +25,7 @@ def test_keys_change_with_config_data_and_code(monkeypatch, tmp_path):
     assert run_key(replace(TINY, set_epsilon_m=2.0), None) != key
     assert run_key(TINY, tmp_path) != key  # real data is another identity than the embedded one
     assert data_identity("argoverse1", None)["data"] == "embedded"
-    monkeypatch.setattr(bench.runs, "code_version", lambda: "0" * 16)
+    monkeypatch.setattr(bench.training.store, "code_version", lambda: "0" * 16)
     assert run_key(TINY, None) != key
     assert config_hash(TINY) != config_hash(replace(TINY, lr=1e-4))
 
@@ -70,10 +70,10 @@ def test_an_interrupted_run_is_resumed(embedded_root, tmp_path, monkeypatch):
 
 
 def test_a_learned_table_row_comes_from_the_store(embedded_root, tmp_path, monkeypatch):
-    from bench import tables
+    from bench.paper import specs, tables
 
     monkeypatch.setattr(tables, "EMBEDDED_EPOCHS", 1)
-    row = tables.Row("CoverNet (eps = 3 m)", "covernet", (("set_epsilon_m", 3.0), ("set_size", None)), "eps=3")
+    row = specs.Row("CoverNet (eps = 3 m)", "covernet", (("set_epsilon_m", 3.0), ("set_size", None)), "eps=3")
     monkeypatch.setattr(
         tables,
         "row_config",
@@ -81,11 +81,11 @@ def test_a_learned_table_row_comes_from_the_store(embedded_root, tmp_path, monke
             TINY, name="row-test", dataset=d, seed=seed, **dict(r.params)
         ),
     )
-    out = tables.build_table(tables.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
+    out = tables.build_table(specs.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
     (record,) = out
     assert record["method"] == "covernet" and record["set_param"] == "eps=3" and int(record["set_size"]) > 0
     assert record["samples"] == 100 and 0 < record["minADE1"] < 20 and record["run_key"] and record["config_hash"]
-    again = tables.build_table(tables.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
+    again = tables.build_table(specs.MAIN, ("argoverse1",), {}, {}, rows=[row], store=tmp_path / "runs")
     assert again == out  # found again, scored the same
 
 
@@ -97,7 +97,7 @@ def test_a_run_scores_through_the_harness_as_evaluate_run_does(config, embedded_
     samples) gives `evaluate_run`'s numbers (rasters from the run's cache), the head's
     diagnostics (MultiPath's residual norms) included; both score through one `Scorer`."""
     from bench.datasets import open_dataset
-    from bench.harness import evaluate_method
+    from bench.evaluation.harness import evaluate_method
     from bench.training import evaluate_run
 
     run = ensure_run(config, store=tmp_path / "runs")
@@ -119,8 +119,8 @@ def test_runs_train_jobs_at_once_and_are_found_again(embedded_root, tmp_path, mo
     second call finds every run and trains nothing."""
     import torch
 
-    import bench.runs
-    from bench.runs import ensure_runs
+    import bench.training.store
+    from bench.training.store import ensure_runs
 
     store = tmp_path / "runs"
     configs = [replace(TINY, seed=s) for s in (0, 1)]
@@ -135,5 +135,5 @@ def test_runs_train_jobs_at_once_and_are_found_again(embedded_root, tmp_path, mo
     def refuse(*args, **kwargs):
         raise AssertionError("a complete run must not be trained again")
 
-    monkeypatch.setattr(bench.runs, "ensure_run", refuse)
+    monkeypatch.setattr(bench.training.store, "ensure_run", refuse)
     ensure_runs([(c, None) for c in configs], store=store, jobs=2)

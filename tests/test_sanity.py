@@ -24,8 +24,8 @@ SEEDS = (0, 1, 2)
 @pytest.fixture(scope="module")
 def trained(embedded_root, tmp_path_factory):
     """Lazily trained and evaluated runs, shared by the checks below."""
-    from bench.train_config import make_config
     from bench.training import evaluate_run, train_run
+    from methods.config import make_config
 
     root = tmp_path_factory.mktemp("sanity")
     cache: dict[tuple, dict] = {}
@@ -45,7 +45,7 @@ def trained(embedded_root, tmp_path_factory):
 @pytest.fixture(scope="module")
 def cv_minade5(embedded_root):
     from bench.datasets import open_dataset
-    from bench.harness import evaluate_method
+    from bench.evaluation.harness import evaluate_method
 
     return evaluate_method(open_dataset("argoverse1", None, "val"), "cv", dac="off").metrics["minADE_5"]
 

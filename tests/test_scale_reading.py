@@ -1,4 +1,4 @@
-"""Reading at scale (`adapters.base`, `bench.harness`): the pool hands samples back packed
+"""Reading at scale (`adapters.base`, `bench.evaluation.harness`): the pool hands samples back packed
 (`PackedSamples`) and read-only, in the serial order up to an error; the cache key's file
 listing (`_file_stats`) finds what `rglob` found; eval looks each map's raster up once."""
 
@@ -13,7 +13,7 @@ from adapters.base import PackedSamples, _file_stats
 from bench.core.errors import DataFormatError
 from bench.core.schema import Sample
 from bench.datasets import open_dataset
-from bench.harness import SplitRasters
+from bench.evaluation.harness import SplitRasters
 from tests.factories import copy_av1_val
 
 

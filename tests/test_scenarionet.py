@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from adapters.scenarionet import nest_rings
-from bench.cli import main
+from bench.cli.main import main
 from bench.core.drivable import polygon_contains, rasterize_drivable
 from bench.core.safe_pickle import safe_load_pickle
 from bench.core.schema import MapGeometry

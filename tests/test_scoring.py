@@ -1,4 +1,4 @@
-"""The one scorer (bench.scoring): batching never changes a number, padded modes rank last
+"""The one scorer (bench.core.scoring): batching never changes a number, padded modes rank last
 in DAC by rank, diagnostics are averaged beside the metrics, and what cannot be a score is
 refused."""
 
@@ -11,7 +11,7 @@ from bench.core.drivable import DrivableRaster
 from bench.core.errors import MissingDataError, MissingMapError, NonFiniteError
 from bench.core.metrics import dac_by_rank, displacement_metrics
 from bench.core.schema import MapRef
-from bench.scoring import DacInputs, EvalResult, Scorer
+from bench.core.scoring import DacInputs, EvalResult, Scorer
 
 
 class HalfPlaneMap:

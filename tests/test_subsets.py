@@ -1,4 +1,4 @@
-"""The tiny real subsets' manifest, fetch and verify (`bench/subsets.py`, `trajset-bench data subsets`).
+"""The tiny real subsets' manifest, fetch and verify (`bench/paper/subsets.py`, `trajset-bench data subsets`).
 
 The fetch tests serve copies of ../shared/data files from a local HTTP server on 127.0.0.1 laid
 out as the public sources are (the git repositories' paths, the Argoverse 1.1 sample as a tar.gz)
@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-from bench.cli import main as cli_main
+from bench.cli.main import main as cli_main
 from bench.core.errors import DataFormatError
-from bench.subsets import MANIFEST, Manifest, fetch, load_manifest, run_fetch, verify
+from bench.paper.subsets import MANIFEST, Manifest, fetch, load_manifest, run_fetch, verify
 
 SERVED = ("av2/sensor_logs", "argoverse1/forecasting_sample")
 
@@ -207,7 +207,7 @@ def test_the_workflow_step_needs_only_the_standard_library(shared_data: Path):
     # `python -S`: no site-packages (no numpy), as on the runner before anything is installed
     repo = Path(__file__).resolve().parent.parent
     done = subprocess.run(
-        [sys.executable, "-S", "-m", "bench.subsets", "verify", str(shared_data), "--only", "av2/sensor_logs"],
+        [sys.executable, "-S", "-m", "bench.paper.subsets", "verify", str(shared_data), "--only", "av2/sensor_logs"],
         cwd=repo,
         capture_output=True,
         text=True,

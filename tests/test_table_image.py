@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from bench.table_image import table_cells, write_table_image
-from bench.tables import MAIN, RESULTS_DIR, read_csv
+from bench.paper.drawing import table_cells, write_table_image
+from bench.paper.specs import MAIN
+from bench.paper.tables import RESULTS_DIR, read_csv
 
 GOLDEN = RESULTS_DIR / "embedded" / "table_main.csv"
 

@@ -8,7 +8,7 @@ their golden rows; the learned rows need minutes of training.
 The golden copy is results/embedded/table_main.csv, one file for every machine: its learned
 cells are means over 5 seeds with their sample std (`table main --seeds 0 1 2 3 4
 --update-goldens`), and a one-seed cell passes within mean +- max(4 std, floor)
-(`bench.tables.spread_tolerance`). tests/data/table_main/ holds CSVs this rule was measured
+(`bench.paper.tables.spread_tolerance`). tests/data/table_main/ holds CSVs this rule was measured
 on: whole tables trained under other ATen kernels (ATEN_CPU_CAPABILITY=avx2 and =default,
 which round as another CPU family does) must pass; a table trained on shuffled targets (a
 deliberately broken method) must fail. TRAJSET_ACCEPT_GOLDEN=1 rewrites the golden from a
@@ -23,9 +23,8 @@ from pathlib import Path
 import pytest
 
 from bench.core.registry import LEARNED
-from bench.tables import (
-    GOLDEN_MIN_SEEDS,
-    MAIN,
+from bench.paper.specs import GOLDEN_MIN_SEEDS, MAIN
+from bench.paper.tables import (
     RESULTS_DIR,
     build_table,
     compare_to_golden,
@@ -193,7 +192,7 @@ def test_a_method_trained_on_shuffled_targets_fails():
 
 def test_the_docs_state_the_tolerances_of_the_golden():
     """docs/tolerances.md is `trajset-bench table main --tolerances` on the stored golden."""
-    from bench.tables import tolerance_report
+    from bench.paper.tables import tolerance_report
 
     docs = Path(__file__).resolve().parent.parent / "docs" / "tolerances.md"
     assert docs.read_text() == tolerance_report(MAIN, read_csv(GOLDEN)), "regenerate docs/tolerances.md"

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from bench.core.registry import LEARNED, METHODS
-from bench.tables import (
+from bench.paper.specs import TABLES
+from bench.paper.tables import (
     RESULTS_DIR,
-    TABLES,
     build_table,
     compare_to_golden,
     format_rows,
@@ -83,7 +83,8 @@ def test_table_matches_golden(name, embedded_root):
 def test_golden_rows_of_one_label_are_kept_apart_by_their_set_parameter():
     """WCE prints three rows labelled `Max l2 WCE` (tau 2 / 3 / 1000): each is compared with
     its own golden row, not with whichever came last."""
-    from bench.tables import WCE, compare_to_golden
+    from bench.paper.specs import WCE
+    from bench.paper.tables import compare_to_golden
 
     def row(tag: str, value: str) -> dict[str, str]:
         return {
@@ -111,7 +112,7 @@ def test_overrides_reach_every_learned_rows_config():
     """`table --override FIELD=VALUE`: applied after the row's own parameters; a field the
     config lacks, or a value it refuses, is a one-line error."""
     from bench.core.errors import BenchError, UnknownNameError
-    from bench.tables import MAIN
+    from bench.paper.specs import MAIN
 
     row = next(r for r in MAIN.rows if r.method == "covernet")
     config = row_config(row, "argoverse1", overrides=(("shuffle_targets", True), ("epochs", 3)))
@@ -127,7 +128,7 @@ def test_overrides_reach_every_learned_rows_config():
 
 
 def test_override_option_is_read_as_json(capsys):
-    from bench.cli import main
+    from bench.cli.main import main
 
     assert main(["table", "main", "--override", "nofield=1", "--out", "/nonexistent/x"]) == 2
     assert "no such field" in capsys.readouterr().err

@@ -35,6 +35,13 @@ def cli(args, env=None, check=True):
     )
 
 
+def killed_cli(at, args):
+    """`cli(args)` with the training run SIGKILLed before batch `at` ("epoch:batch")."""
+    return subprocess.run(
+        [sys.executable, str(REPO / "tests" / "kill_at_batch.py"), at, *args], capture_output=True, text=True, cwd=REPO
+    )
+
+
 def final_weights(run: Path) -> dict:
     return torch.load(run / "final.pt", weights_only=True)["model"]
 
@@ -54,7 +61,7 @@ def test_same_seed_same_metrics_and_resume_after_kill(embedded_root, tmp_path):
     assert 0 <= metrics["DAC_1"] <= 1
     assert (a / "plots" / "loss.png").is_file() and (a / "plots" / "dac_by_rank_val.png").is_file()
     # SIGKILL in the middle of the second epoch, then resume
-    died = cli(["train", "--config", str(cfg), "--out", str(killed)], env={"TRAJSET_BENCH_KILL_AT": "1:3"}, check=False)
+    died = killed_cli("1:3", ["train", "--config", str(cfg), "--out", str(killed)])
     assert died.returncode == -9 and (killed / "checkpoint.pt").is_file() and not (killed / "final.pt").exists()
     assert torch.load(killed / "checkpoint.pt", weights_only=True)["epoch"] == 0
     refused = cli(["train", "--config", str(cfg), "--out", str(killed)], check=False)
@@ -126,9 +133,7 @@ def test_streamed_inputs_train_the_cached_weights_and_resume(embedded_root, tmp_
     assert same_weights(final_weights(a), final_weights(b))
     assert (a / "features" / "train").is_dir() and not (b / "features" / "train").exists()
     assert json.loads((b / "config.json").read_text())["inputs"] == "streamed"
-    died = cli(
-        ["train", "--config", str(streamed), "--out", str(killed)], env={"TRAJSET_BENCH_KILL_AT": "1:2"}, check=False
-    )
+    died = killed_cli("1:2", ["train", "--config", str(streamed), "--out", str(killed)])
     assert died.returncode == -9 and torch.load(killed / "checkpoint.pt", weights_only=True)["epoch"] == 0
     cli(["train", "--config", str(streamed), "--out", str(killed), "--resume"])
     assert same_weights(final_weights(b), final_weights(killed))

@@ -9,8 +9,8 @@ torch = pytest.importorskip("torch")
 
 
 def run(tmp_path, dataroot=None, **fields):
-    from bench.train_config import make_config
     from bench.training import evaluate_run, train_run
+    from methods.config import make_config
 
     config = make_config(name="short", raster="tiny", epochs=1, hidden=64, **fields)
     summary = train_run(config, tmp_path / "run", dataroot=dataroot, progress=False)

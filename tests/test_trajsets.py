@@ -139,7 +139,7 @@ def test_malicious_pkl_is_refused_without_running(tmp_path):
 
 
 def test_cli_sets_build_and_info(embedded_root, tmp_path, capsys):
-    from bench.cli import main
+    from bench.cli.main import main
 
     out = tmp_path / "av1.npz"
     assert main(["sets", "build", "--dataset", "argoverse1", "--epsilon", "2", "--out", str(out)]) == 0

@@ -12,7 +12,8 @@ torch = pytest.importorskip("torch")
 torchvision = pytest.importorskip("torchvision")
 
 from bench.core.errors import DataFormatError, MissingDataError  # noqa: E402
-from bench.train_config import load_config, make_config, named_configs  # noqa: E402
+from bench.training.configs import load_config, named_configs  # noqa: E402
+from methods.config import make_config  # noqa: E402
 from methods.trunk import (  # noqa: E402
     Trunk,
     TrunkConfig,

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.subsets import MANIFEST
+from bench.paper.subsets import MANIFEST
 
 REPO = Path(__file__).resolve().parent.parent
 WORKFLOWS = sorted((REPO / ".github" / "workflows").glob("*.yml"))
@@ -74,14 +74,14 @@ def test_the_nightly_caches_fetches_and_reads_one_data_folder():
     manifest = MANIFEST.relative_to(REPO).as_posix()
     assert f"          key: trajset-real-subsets-${{{{ hashFiles('{manifest}') }}}}" in lines
     cache_step = lines.index("      - name: Cache the tiny real subsets")
-    fetch_step = next(i for i, line in enumerate(lines) if "bench.subsets fetch" in line)
+    fetch_step = next(i for i, line in enumerate(lines) if "bench.paper.subsets fetch" in line)
     nightly_step = lines.index("        run: tox -e nightly")
     # actions/cache (not restore-only) saves after the job, so the first night fills the cache.
     assert (
         lines[cache_step + 1] == "        uses: actions/cache@v4" and lines[cache_step + 3] == f"          path: {data}"
     )
     assert cache_step < fetch_step < nightly_step
-    assert lines[fetch_step].strip() == 'run: python -m bench.subsets fetch "$TRAJSET_NIGHTLY_DATA"'
+    assert lines[fetch_step].strip() == 'run: python -m bench.paper.subsets fetch "$TRAJSET_NIGHTLY_DATA"'
 
 
 def test_the_parsed_nightly_workflow_if_pyyaml_is_installed():

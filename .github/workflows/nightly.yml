@@ -16,9 +16,9 @@ jobs:
     runs-on: ubuntu-latest
     timeout-minutes: 90
     env:
-      # bench.nightly fails (does not skip) a missing or unverified subset when CI is set.
+      # bench.paper.nightly fails (does not skip) a missing or unverified subset when CI is set.
       CI: "true"
-      # Where bench.nightly reads the tiny real subsets: filled by the fetch step below.
+      # Where bench.paper.nightly reads the tiny real subsets: filled by the fetch step below.
       TRAJSET_NIGHTLY_DATA: ${{ github.workspace }}/.nightly-data
       # The run store (trained models) and the embedded dataset, kept between nights below.
       TRAJSET_BENCH_CACHE: ${{ github.workspace }}/.trajset-cache
@@ -37,12 +37,12 @@ jobs:
           path: ${{ github.workspace }}/.nightly-data
           key: trajset-real-subsets-${{ hashFiles('results/nightly/subsets.sha256.json') }}
           restore-keys: trajset-real-subsets-
-      # `trajset-bench data subsets fetch` without the install: bench/subsets.py is standard library
+      # `trajset-bench data subsets fetch` without the install: bench/paper/subsets.py is standard library
       # only. It skips files that already verify and downloads the rest from their pinned sources.
-      # A failed download does not stop the job here: bench.nightly then fails naming the subset.
+      # A failed download does not stop the job here: bench.paper.nightly then fails naming the subset.
       - name: Fetch the tiny real subsets (data subsets fetch)
         continue-on-error: true
-        run: python -m bench.subsets fetch "$TRAJSET_NIGHTLY_DATA"
+        run: python -m bench.paper.subsets fetch "$TRAJSET_NIGHTLY_DATA"
       - name: Cache the run store
         uses: actions/cache@v4
         with:

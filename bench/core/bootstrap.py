@@ -2,8 +2,8 @@
 
 Every metric of the tables (minADE_k, minFDE_k, the miss indicator of MissRate_k, the
 on-road indicator of DAC_k, the diagnostics) is the plain mean over a split of one value
-per sample (`bench.scoring.Scorer`), and a row computed at several training seeds reports
-the mean over seeds of those means (`bench.tables.seed_means`). So a row is an (S, N)
+per sample (`bench.core.scoring.Scorer`), and a row computed at several training seeds reports
+the mean over seeds of those means (`bench.paper.tables.seed_means`). So a row is an (S, N)
 array: S seeds, N samples in one fixed order (sorted by sample id), and its metric is
 `values.mean(axis=1).mean()`.
 

@@ -23,7 +23,7 @@ class PredictionBatch:
         probabilities: (B, K) mode probabilities; each row sums to 1.
         diagnostics: named (B,) per-sample values the method reports about itself
             (MultiPath: `residual_l1`, `residual_linf`, metres; none for the baselines); the
-            scorer (`bench.scoring.Scorer`) averages each over the split beside the metrics.
+            scorer (`bench.core.scoring.Scorer`) averages each over the split beside the metrics.
     """
 
     trajectories: NDArrayFloat
@@ -50,7 +50,7 @@ class Method(abc.ABC):
 
     name: ClassVar[str]
     # An oracle chooses by the ground truth by definition (the physics oracle); every other
-    # method must not read it (`bench.checks.check_method`, check `no_future`).
+    # method must not read it (`bench.evaluation.checks.check_method`, check `no_future`).
     reads_ground_truth: ClassVar[bool] = False
 
     def __init__(self, protocol: Protocol, *, seed: int = 0) -> None:

@@ -27,7 +27,7 @@ METHODS: Final[dict[str, str]] = {
     "cv": "baselines.constant_velocity:ConstantVelocity",
     "physics_oracle": "baselines.physics_oracle:PhysicsOracle",
     # a finished run (option run_dir=...): any learned method, under the same contract
-    "run": "methods.trained:TrainedMethod",
+    "run": "bench.training.trained:TrainedMethod",
 }
 
 

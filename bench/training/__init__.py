@@ -1,7 +1,7 @@
 """The one training harness: every learned row comes out of `train_run` and `evaluate_run`.
 
 One module per concern, each name re-exported here (`from bench.training import
-train_run` keeps working, and `torchrun -m bench train ...` runs through `bench.cli`):
+train_run` keeps working, and `torchrun -m bench train ...` runs through `bench.cli.main`):
 
 - `distributed`: this process's place in a torchrun job (`Distributed`, `init_distributed`);
 - `rundir`: the run folder's file names (`RunDir`) and one checked reader per file
@@ -14,7 +14,7 @@ train_run` keeps working, and `torchrun -m bench train ...` runs through `bench.
 - `pipeline_check`: a config's input pipeline alone, timed and its memory measured
   (`python -m bench.training.pipeline_check`);
 - `loop`: the epochs (`train_run`), checkpointed and resumable, DDP under torchrun;
-- `evaluate`: a run's cached split scored by `bench.scoring.Scorer` (`evaluate_run`).
+- `evaluate`: a run's cached split scored by `bench.core.scoring.Scorer` (`evaluate_run`).
 
 Everything a user can get wrong is checked before the folder is created or anything is
 cached; when preparation fails after all, `claimed_run_dir` removes what this call
@@ -25,7 +25,7 @@ rank 0 writes; evaluation shards samples across ranks and gathers each exactly o
 
 from bench.training.distributed import Distributed, init_distributed
 from bench.training.evaluate import evaluate_run, predict_cache
-from bench.training.loop import KILL_ENV, train_run
+from bench.training.loop import BatchHook, train_run
 from bench.training.model import build_model, describe_model
 from bench.training.prepare import RunPlan, plan_run, prepare_run, train_indices, training_datasets
 from bench.training.rundir import (
@@ -45,7 +45,7 @@ from bench.training.rundir import (
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_KEYS",
-    "KILL_ENV",
+    "BatchHook",
     "RUN_FILES",
     "RUN_META",
     "Checkpoint",

@@ -1,11 +1,11 @@
 """Scoring a finished run on its cached features, through the one scorer
-(`bench.scoring.Scorer`) that scores baselines and submissions.
+(`bench.core.scoring.Scorer`) that scores baselines and submissions.
 
 The run's top-10 modes are predicted from the cached rasters and states, in the agent
 frame, and scored against the cached agent-frame futures; DAC maps them to the global frame
 with the cached poses and tests them against the drivable masks of the split the cache was
 built from, which `run.json` names (dataset, dataroot, split) and `bench.datasets` opens:
-the same `bench.scoring.offroad_matrix` as a baseline's DAC (see `bench.scoring`).
+the same `bench.core.scoring.offroad_matrix` as a baseline's DAC (see `bench.core.scoring`).
 Under torchrun, ranks predict interleaved shards, gathered once each.
 """
 
@@ -24,11 +24,11 @@ from bench.core.atomic import write_text_atomic
 from bench.core.errors import BenchError, DataFormatError
 from bench.core.geometry import agent_to_global
 from bench.core.metrics import DEFAULT_KS
+from bench.core.scoring import DacInputs, EvalResult, Scorer, check_method_output
 from bench.core.typing import NDArrayAny
 from bench.core.validate import dumps_strict
 from bench.datasets import open_dataset
 from bench.inputs.feature_cache import FeatureCache
-from bench.scoring import DacInputs, EvalResult, Scorer, check_method_output
 from bench.training.distributed import init_distributed
 from bench.training.prepare import repair_features
 from bench.training.rundir import RunDir, load_trained, read_training_log
@@ -124,7 +124,7 @@ def evaluate_run(
         },
     )
     if ddp.main:
-        from bench.plots import plot_run
+        from bench.training.plot import plot_run
 
         metrics = result.as_dict()
         plot_run(run.root, metrics, log)

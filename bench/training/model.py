@@ -9,7 +9,7 @@ import torch
 
 from bench.core.registry import get_learned
 from bench.inputs.trajsets import TrajectorySet
-from bench.train_config import TrainConfig
+from methods.config import TrainConfig
 from methods.trunk import Trunk, trunk_config
 
 

@@ -149,7 +149,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from bench.core.validate import dumps_strict
     from bench.datasets import open_dataset
     from bench.inputs.trajsets import build_trajectory_set, load_trajectory_set
-    from bench.train_config import SetMethodConfig, load_config
+    from bench.training.configs import load_config
+    from methods.config import SetMethodConfig
 
     p = argparse.ArgumentParser(prog="python -m bench.training.pipeline_check", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", default="covernet_paper_argoverse_eps2", help="a named config or a JSON file")

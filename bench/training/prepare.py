@@ -35,9 +35,9 @@ from bench.inputs.trajsets import (
     load_trajectory_set,
     save_trajectory_set,
 )
-from bench.train_config import SetMethodConfig, TrainConfig
 from bench.training.distributed import Distributed, log_status
 from bench.training.rundir import Checkpoint, RunDir, read_checkpoint, read_run_config, write_run_files
+from methods.config import SetMethodConfig, TrainConfig
 from methods.data import CachedFeatures, ShuffledTargets, StreamedFeatures
 from methods.trunk import build_backbone, seeded_module, trunk_config
 

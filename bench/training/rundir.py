@@ -9,11 +9,11 @@ A run folder holds the suite's marker (`bench.core.outputs`, kind `run`) and:
 - `features/<split>[_maponly]/`: the feature caches (`bench.inputs.feature_cache`);
 - `checkpoint.pt`: after every epoch, written atomically; `final.pt`: the final weights;
 - `log.jsonl`: one record per epoch, rewritten from the checkpointed history;
-- after evaluation, `metrics_<split>.json` and `plots/` (`bench.plots`).
+- after evaluation, `metrics_<split>.json` and `plots/` (`bench.paper.drawing`).
 
 Every file is read back through one checked reader, so a truncated or foreign file is one
 line naming it. Nothing here opens a dataset: a finished run loads (`load_trained`) from
-its own files alone, which is what lets `methods.trained` use a run as a method.
+its own files alone, which is what lets `bench.training.trained` use a run as a method.
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ from bench.core.registry import get_learned
 from bench.core.validate import dumps_strict
 from bench.inputs.feature_cache import read_cache_meta
 from bench.inputs.trajsets import load_trajectory_set
-from bench.train_config import TrainConfig
 from bench.training.distributed import Distributed
 from bench.training.model import build_model, describe_model
+from methods.config import TrainConfig
 from methods.trunk import Trunk, checked_state_dict, fit_state_dict, load_torch_file
 
 CHECKPOINT_FORMAT: Final = 1

@@ -19,7 +19,7 @@ import pytest
 
 from adapters.argoverse1 import Argoverse1Adapter
 from adapters.synthetic.argoverse1_scale import generate_argoverse1
-from bench.harness import evaluate_method
+from bench.evaluation.harness import evaluate_method
 from tests.perf.helpers import benchmarks_disabled
 
 SEQUENCES = 4_000

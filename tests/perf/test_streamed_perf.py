@@ -51,7 +51,7 @@ def paper(embedded_root, tmp_path_factory, request):
     from bench.inputs.feature_cache import build_feature_cache
     from bench.inputs.raster import Rasterizer, get_raster_config
     from bench.inputs.trajsets import build_trajectory_set
-    from bench.train_config import load_config
+    from bench.training.configs import load_config
     from bench.training.pipeline_check import streamed_dataset
     from methods.data import CachedFeatures
 

@@ -13,7 +13,7 @@ torch = pytest.importorskip("torch")
 
 
 def make_step(backbone: str, hidden: int, size: int, batch: int, k: int = 2206):
-    from bench.train_config import make_config
+    from methods.config import make_config
     from methods.covernet import CoverNetHead
     from methods.trunk import Trunk, TrunkConfig
 

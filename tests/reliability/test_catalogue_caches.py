@@ -137,8 +137,8 @@ def test_the_random_access_reader_gets_a_verified_cache(fresh_cache, embedded_ro
 
 
 def test_a_changed_feature_cache_is_rebuilt_before_a_run_is_scored(embedded_root, tmp_path, cli):
-    from bench.train_config import make_config
     from bench.training import train_run
+    from methods.config import make_config
 
     config = make_config("covernet", name="digest", raster="tiny", hidden=64, epochs=1, set_epsilon_m=3.0)
     run = tmp_path / "run"

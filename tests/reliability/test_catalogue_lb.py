@@ -24,8 +24,9 @@ from pathlib import Path
 
 import pytest
 
-from bench import leaderboards
-from bench.tables import MAIN, RESULTS_DIR, WCE, TableSpec
+from bench.leaderboards import boards as leaderboards
+from bench.paper.specs import MAIN, WCE, TableSpec
+from bench.paper.tables import RESULTS_DIR
 from tests.reliability.conftest import Snapshot, assert_success, assert_user_error
 
 Rows = list[dict[str, str]]

@@ -573,7 +573,7 @@ def test_dac_by_rank_leaves_out_ranks_without_modes() -> None:
 def test_harness_ground_truth_names_the_sample() -> None:
     """The harness's one ground-truth check names the sample and the frame, and lets an
     unobserved NaN frame pass."""
-    from bench.harness import ground_truth
+    from bench.evaluation.harness import ground_truth
     from tests.factories import make_sample
 
     class Adapter:

@@ -174,10 +174,11 @@ def test_table_failed_rename_puts_the_earlier_outputs_back(cli, tmp_path, monkey
 
 def test_figure_png_on_a_full_disk_leaves_the_earlier_outputs(tmp_path, monkeypatch):
     """`write_figure` (what `table sets|dac|...` writes with) on a real figure of two tiny sets
-    drawn by `bench.plots`; computing a whole figure for the CLI would take seconds."""
+    drawn by `bench.paper.drawing`; computing a whole figure for the CLI would take seconds."""
     from bench.core.errors import OutputError
-    from bench.figures import SETS, FigureResult, write_figure
-    from bench.plots import plot_sets
+    from bench.paper.drawing import plot_sets
+    from bench.paper.figures import FigureResult, write_figure
+    from bench.paper.specs import SETS
 
     sets = [("a", np.zeros((2, 12, 2))), ("b", np.ones((3, 12, 2)))]
     result = FigureResult(SETS, ("label", "size"), [{"label": "a", "size": 2}], lambda p: plot_sets(sets, SETS, p))

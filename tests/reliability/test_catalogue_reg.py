@@ -34,7 +34,7 @@ from typing import Any
 
 import pytest
 
-from bench.cli import main
+from bench.cli.main import main
 from bench.core import registry
 from bench.core.outputs import MARKER_NAME
 from tests.reliability.conftest import Snapshot, assert_no_non_finite, assert_success, assert_user_error

@@ -26,7 +26,7 @@ from typing import Any, Literal, get_args, get_origin
 import numpy as np
 import pytest
 
-from bench.cli import main
+from bench.cli.main import main
 from bench.core.outputs import MARKER_NAME, write_marker
 from tests.reliability.conftest import Snapshot, assert_success, assert_user_error, copy_tree
 
@@ -414,7 +414,7 @@ def test_config_classes_match_the_heads():
     """Each learned method's config class says whether it has a set exactly as its head
     does, and is the class `make_config` builds for that method."""
     from bench.core.registry import LEARNED, get_learned
-    from bench.train_config import config_class, make_config
+    from methods.config import config_class, make_config
 
     for method in LEARNED:
         head = get_learned(method)
@@ -438,7 +438,7 @@ def literal_fields() -> list[tuple[str, tuple[str, ...]]]:
     """Every field typed as a Literal of CoverNet's config (the shared base, the set fields
     and CoverNet's own; read from the annotations, so a new choice field is covered without
     editing this list)."""
-    from bench.train_config import _unwrap, config_class, field_hints
+    from methods.config import _unwrap, config_class, field_hints
 
     out = []
     for name, hint in field_hints(config_class("covernet")).items():

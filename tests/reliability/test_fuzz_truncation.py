@@ -220,7 +220,7 @@ def scenarionet_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _run_cli(argv: list[object]) -> None:
     """Build a module fixture with the CLI; its chatter must not reach the first case's capture."""
-    from bench.cli import main
+    from bench.cli.main import main
 
     out = io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):

@@ -29,7 +29,7 @@ PACKAGES: Final = (
     "opencv-python-headless",
 )
 SOURCE_PACKAGES: Final = ("bench", "adapters", "baselines", "methods")
-ROOT: Final = Path(__file__).resolve().parent.parent
+ROOT: Final = Path(__file__).resolve().parents[2]  # the checkout: bench/core/provenance.py
 
 
 @cache

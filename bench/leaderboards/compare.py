@@ -1,11 +1,11 @@
 """`compare`: score a new method, run or submission under a table's protocol and rank it
-among the table's stored leaderboard rows (`bench.leaderboards`).
+among the table's stored leaderboard rows (`bench.leaderboards.boards`).
 
 A candidate is scored exactly as the table's own rows are: a registered method (a baseline,
 or a learned method trained through the run store from the table's profile, or from a
-config file) goes through `bench.tables.build_table`; a finished run through
+config file) goes through `bench.paper.tables.build_table`; a finished run through
 `bench.training.evaluate_run` on its validation split; a submission file through
-`bench.harness.evaluate_submission`. Each result becomes a leaderboard row with its
+`bench.evaluation.submissions.evaluate_submission`. Each result becomes a leaderboard row with its
 `data_id`, and is ranked only beside rows on the same data: the stored computed rows
 whose block (dataset, split, data, data id) it shares, and the paper's transcribed rows
 when it is on real data of the paper's split with the paper's sample count. Anything else
@@ -31,7 +31,7 @@ from bench.core.bootstrap import (
 from bench.core.errors import BenchError, DataFormatError, UnknownNameError
 from bench.core.jsonio import json_kind
 from bench.core.typing import NDArrayFloat
-from bench.leaderboards import (
+from bench.leaderboards.boards import (
     PAPER_DATA,
     TRANSCRIBED,
     Block,
@@ -40,11 +40,15 @@ from bench.leaderboards import (
     columns,
     computed_rows,
     format_csv,
+    leaderboard_path,
     ranked,
+    read,
 )
-from bench.per_sample import RowErrors, ci_columns, from_records, matches, row_key
-from bench.plots import RankingBar
-from bench.tables import PER_SAMPLE, Row, TableSpec, base_record, format_rows, row_config, seed_means
+from bench.paper import per_sample
+from bench.paper.drawing import RankingBar
+from bench.paper.per_sample import RowErrors, ci_columns, from_records, matches, row_key
+from bench.paper.specs import PER_SAMPLE, Row, TableSpec
+from bench.paper.tables import base_record, format_rows, row_config, seed_means
 
 YOURS: Final = "yes"
 # Config fields that the table's block decides, not the candidate's config file.
@@ -108,7 +112,7 @@ class Scored:
 
     Attributes:
         rows: one leaderboard row per dataset block, marked as the candidate's (`yours`).
-        errors: the rows' per-sample errors (`bench.per_sample`), where the scorer kept them.
+        errors: the rows' per-sample errors (`bench.paper.per_sample`), where the scorer kept them.
     """
 
     rows: list[dict[str, str]]
@@ -138,7 +142,7 @@ def method_rows(
 ) -> Scored:
     """A registered method's rows on each dataset block, computed as the table's rows are."""
     from bench.core.registry import LEARNED, METHODS
-    from bench.tables import build_table
+    from bench.paper.tables import build_table
 
     assert candidate.method is not None
     name = candidate.method
@@ -149,7 +153,7 @@ def method_rows(
         raise UnknownNameError(f"unknown method {name!r}; known: {known} (a method of your own: --register)")
     params: tuple[tuple[str, Any], ...] = ()
     if candidate.config is not None:
-        from bench.train_config import load_config
+        from bench.training.configs import load_config
 
         if name not in LEARNED:
             raise BenchError(f"--config configures a learned method; {name!r} is a baseline")
@@ -216,7 +220,7 @@ def submission_rows(
 ) -> Scored:
     """A submission file's row, scored against `dataset`'s split under the table's flavour and ks."""
     from bench.datasets import data_id, open_dataset
-    from bench.harness import evaluate_submission
+    from bench.evaluation.submissions import evaluate_submission
 
     block = next((d for d in spec.datasets if d.dataset == dataset), None)
     if block is None:
@@ -358,8 +362,8 @@ def _interval_of(row: dict[str, str], column: str) -> tuple[float, float] | None
 
 
 def ranking_panels(spec: TableSpec, ranking: Sequence[RankedBlock]) -> list[tuple[str, list[RankingBar]]]:
-    """What `bench.plots.plot_ranking` draws: the blocks that rank the candidate, each with
-    its ranked rows' bars (`bench.plots.RankingBar`: rank, label, primary metric, its 95%
+    """What `bench.paper.drawing.plot_ranking` draws: the blocks that rank the candidate, each with
+    its ranked rows' bars (`bench.paper.drawing.RankingBar`: rank, label, primary metric, its 95%
     interval where known, whether it is the candidate's)."""
     panels = []
     for rb in ranking:
@@ -528,3 +532,102 @@ def unpaired_notes(ranking: Sequence[RankedBlock]) -> list[str]:
                 f"{rb.block.dataset} {rb.block.split} ({rb.block.data}): {len(labels)} rows {note}: {', '.join(labels)}"
             )
     return out
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A candidate ranked among a table's stored rows.
+
+    Attributes:
+        spec: the table.
+        ranking: one `RankedBlock` per block, with intervals, paired differences and ties.
+        board_path: the leaderboard CSV the stored rows came from.
+        notes: what the reader should know (no stored per-sample errors, rows left unpaired).
+    """
+
+    spec: TableSpec
+    ranking: tuple[RankedBlock, ...]
+    board_path: Path
+    notes: tuple[str, ...] = ()
+
+
+def stored_errors(board_path: Path, spec: TableSpec) -> tuple[list[RowErrors], str | None]:
+    """The per-sample errors stored beside a leaderboard (`bench.paper.per_sample`), read (and
+    checked) before any work, and the note to give once the work is done: [] and a note
+    without a file."""
+    path = per_sample.per_sample_path(board_path)
+    if not path.is_file():
+        return [], f"{path} does not exist: no stored row has per-sample errors to pair"
+    return per_sample.read(path, spec), None
+
+
+def score_candidate(
+    spec: TableSpec,
+    candidate: Candidate,
+    datasets: Sequence[str] | None,
+    dataroots: dict[str, str | None],
+    splits: dict[str, str],
+    *,
+    seeds: Sequence[int] | None = None,
+    store: Path | None = None,
+    progress: bool = False,
+) -> Scored:
+    """The candidate's rows under `spec`'s protocol: a method on `datasets` (default the
+    table's, plus any dataset `dataroots` names), a run on its own validation split, a
+    submission on the one dataset `datasets` names."""
+    if candidate.method is not None:
+        chosen = datasets or [*spec.default_datasets, *(d for d in dataroots if d not in spec.default_datasets)]
+        unused = sorted((set(dataroots) | set(splits)) - set(chosen))
+        if unused:
+            raise BenchError(f"--dataroot/--split name {', '.join(unused)}, which --datasets leaves out")
+        return method_rows(spec, candidate, chosen, dataroots, splits, seeds=seeds, store=store, progress=progress)
+    if candidate.run is not None:
+        if datasets or dataroots or splits:
+            raise BenchError("--run is scored on its own validation split; drop --datasets, --dataroot and --split")
+        return run_rows(spec, candidate.run)
+    if candidate.submission is None:
+        raise BenchError("compare needs a method, a run or a submission")
+    if not datasets or len(datasets) != 1:
+        raise BenchError("--submission needs --datasets with the one dataset it predicts (nuscenes, argoverse2)")
+    (dataset,) = datasets
+    return submission_rows(
+        spec, candidate.submission, dataset, dataroots.get(dataset), splits.get(dataset), candidate.label
+    )
+
+
+def compare(
+    spec: TableSpec,
+    candidate: Candidate,
+    *,
+    datasets: Sequence[str] | None = None,
+    dataroots: dict[str, str | None] | None = None,
+    splits: dict[str, str] | None = None,
+    seeds: Sequence[int] | None = None,
+    store: Path | None = None,
+    board_path: Path | None = None,
+    resamples: int = DEFAULT_RESAMPLES,
+    bootstrap_seed: int = DEFAULT_SEED,
+    progress: bool = False,
+) -> Comparison:
+    """Score `candidate` as `spec`'s rows are scored (`score_candidate`) and rank it among the
+    stored leaderboard's rows (`board_path`, default the stored one), with 95% bootstrap
+    intervals, paired differences and ties (`with_uncertainty`, `resamples` redraws seeded by
+    `bootstrap_seed`). The leaderboard and its per-sample errors are read and checked first."""
+    board_path = board_path or leaderboard_path(spec)
+    board = read(board_path, spec)
+    stored, note = stored_errors(board_path, spec)
+    mine = score_candidate(
+        spec,
+        candidate,
+        datasets,
+        dict(dataroots or {}),
+        dict(splits or {}),
+        seeds=seeds,
+        store=store,
+        progress=progress,
+    )
+    ranking = with_uncertainty(
+        spec, rank(spec, board, mine.rows), stored, mine.errors, resamples=resamples, seed=bootstrap_seed
+    )
+    notes = ([note] if note else []) + unpaired_notes(ranking)
+    return Comparison(spec, tuple(ranking), board_path, tuple(notes))

@@ -1,5 +1,5 @@
 """Argoverse 2 challenge parquet submissions against a split of the `argoverse2` adapter:
-scored through the one `Scorer` (`evaluate_av2_submission`, which `harness.evaluate_submission`
+scored through the one `Scorer` (`evaluate_av2_submission`, which `submissions.evaluate_submission`
 calls for an Argoverse 2 split), and written from a method's predictions (`Av2SubmissionWriter`,
 `eval --write-submission`).
 
@@ -34,9 +34,9 @@ from bench.core.errors import OutputError, SubmissionError
 from bench.core.method import PredictionBatch
 from bench.core.protocols import ARGOVERSE2
 from bench.core.schema import Sample
+from bench.core.scoring import DacMode, EvalResult, Scorer
 from bench.core.typing import NDArrayBool, NDArrayFloat
-from bench.harness import BATCH_SIZE, batched, progress_bar, provenance, score_submitted_batch
-from bench.scoring import DacMode, EvalResult, Scorer
+from bench.evaluation.harness import BATCH_SIZE, batched, progress_bar, provenance, score_submitted_batch
 
 AV2_FLAVOUR: Final = "av2"
 AV2_KS: Final = (1, 6)  # the leaderboard's K = 1 and K = 6
@@ -71,7 +71,7 @@ def evaluate_av2_submission(
 ) -> EvalResult:
     """Score an AV2 challenge parquet (a file, or a folder of them) against the ground truth of
     `adapter`'s Argoverse 2 scenario split (read by `workers` processes), through
-    `bench.scoring.Scorer`.
+    `bench.core.scoring.Scorer`.
 
     Raises:
         SubmissionError: the file is defective (see `adapters.argoverse2_submission`), a

@@ -1,76 +1,22 @@
-"""Figures, for people who would rather look than read: a run's training loss per epoch and
-DAC by mode rank (written next to its metrics), and the paper figures of `bench.figures`
-(drawn from the rows of their CSVs, so a PNG shows exactly the numbers its CSV holds)."""
+"""The paper's drawings, for people who would rather look than read: the figures of
+`bench.paper.figures` (drawn from the rows of their CSVs, so a PNG shows exactly the numbers
+its CSV holds), the ranking bars of `compare`, and a regenerated table as a picture
+(`write_table_image`: the rows a table CSV holds, beside the paper's value of each cell).
+Every PNG is saved by `bench.core.png.save_png`."""
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bench.core.atomic import atomic_path
+from bench.core.png import save_png
 
 if TYPE_CHECKING:
     from bench.core.typing import NDArrayAny
-    from bench.figures import FigureSpec
     from bench.inputs.raster import RasterConfig
-
-LOSS_KEYS = ("loss", "ce", "offroad", "smooth_l1")
-
-
-def _finite(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def plot_run(run_dir: Path, metrics: dict[str, Any], log: list[dict[str, Any]]) -> list[Path]:
-    """Write `plots/loss.png` (from the epoch records of log.jsonl, read and checked by
-    `bench.training.read_training_log`; values that are missing or not finite are left out)
-    and `plots/dac_by_rank_<split>.png` (when DAC was measured); returns the files written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out_dir = Path(run_dir) / "plots"
-    written: list[Path] = []
-    if log:
-        fig, ax = plt.subplots(figsize=(5, 3.2))
-        for key in sorted({k for r in log for k in r} & set(LOSS_KEYS)):
-            points = [(r["epoch"] + 1, r[key]) for r in log if _finite(r.get(key))]
-            ax.plot([e for e, _ in points], [v for _, v in points], marker="o", label=key)
-        from matplotlib.ticker import MaxNLocator
-
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_xlabel("epoch")
-        ax.set_ylabel("training loss (epoch mean)")
-        ax.set_title(f"{metrics['config']} ({metrics['method']}, {metrics['dataset']})", fontsize=9)
-        ax.legend(fontsize=8)
-        written.append(_save(fig, out_dir / "loss.png"))
-    if "DAC_by_rank" in metrics:
-        fig, ax = plt.subplots(figsize=(5, 3.2))
-        ranks = list(range(1, len(metrics["DAC_by_rank"]) + 1))
-        ax.bar(ranks, metrics["DAC_by_rank"], color="tab:blue")
-        ax.set_xlabel("mode rank (1 = most likely)")
-        ax.set_ylabel("DAC")
-        ax.set_ylim(0, 1.05)
-        ax.set_xticks(ranks)
-        ax.set_title(
-            f"DAC by mode rank, {metrics['dataset']} {metrics['split']} ({metrics['samples']} samples)", fontsize=9
-        )
-        written.append(_save(fig, out_dir / f"dac_by_rank_{metrics['split']}.png"))
-    return written
-
-
-def _save(fig: Any, path: Path, metadata: dict[str, str] | None = None) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, metadata=metadata)
-    plt.close(fig)
-    return path
+    from bench.paper.specs import FigureSpec
 
 
 def _pyplot() -> Any:
@@ -80,14 +26,6 @@ def _pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _save_figure(fig: Any, path: Path) -> Path:
-    """Save a paper figure with the suite's PNG `Software` tag (`bench.figures.PNG_SOFTWARE`),
-    which lets a rerun recognise the file as its own before replacing it."""
-    from bench.figures import PNG_SOFTWARE
-
-    return _save(fig, path, {"Software": PNG_SOFTWARE})
 
 
 def _by_label(rows: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -123,7 +61,7 @@ def plot_grid(
     fig.suptitle(
         f"{spec.latex_label}: {spec.dataset} {spec.split}{data}, mean of {n} seeds (band: min-max)", fontsize=9
     )
-    return _save_figure(fig, path)
+    return save_png(fig, path)
 
 
 def plot_dac_by_rank(
@@ -153,7 +91,7 @@ def plot_dac_by_rank(
     ax.legend(fontsize=8)
     n = rows[0]["n_seeds"] if rows else 0
     ax.set_title(f"{spec.latex_label}: {spec.dataset} {spec.split}{data}, mean +- std of {n} seeds", fontsize=9)
-    return _save_figure(fig, path)
+    return save_png(fig, path)
 
 
 def plot_qualitative(
@@ -191,7 +129,7 @@ def plot_qualitative(
         fontsize=8,
         y=1.0,
     )
-    return _save_figure(fig, path)
+    return save_png(fig, path)
 
 
 def plot_sets(sets: Sequence[tuple[str, NDArrayAny]], spec: FigureSpec, path: Path, *, data: str = "") -> Path:
@@ -208,7 +146,7 @@ def plot_sets(sets: Sequence[tuple[str, NDArrayAny]], spec: FigureSpec, path: Pa
         ax.set_ylabel("y (m, forward)")
         ax.set_title(f"{label}: {len(trajectories)} trajectories", fontsize=9)
     fig.suptitle(f"{spec.latex_label}: {spec.dataset} {spec.split} futures{data}", fontsize=9)
-    return _save_figure(fig, path)
+    return save_png(fig, path)
 
 
 @dataclass(frozen=True)
@@ -263,4 +201,68 @@ def plot_ranking(panels: Sequence[tuple[str, Sequence[RankingBar]]], metric: str
         f"{metric} (lower is better; orange: yours; bars: 95% bootstrap interval; =n: tied place)", fontsize=8
     )
     fig.suptitle(title, fontsize=9)
-    return _save_figure(fig, path)
+    return save_png(fig, path)
+
+
+# Columns drawn from a table CSV: the row's identity, then its metric columns in CSV order.
+IDENTITY_COLUMNS = ("label", "set_size")
+
+
+def table_cells(
+    rows: Sequence[Mapping[str, str]], metric_columns: Sequence[str], paper: Mapping[tuple[str, str, str], float]
+) -> dict[str, list[list[str]]]:
+    """Per dataset, the drawn cells of each row: label, set size, then each metric as
+    `ours` or `ours (paper)` when the paper has the cell; `paper` is keyed by (label,
+    dataset, column)."""
+    blocks: dict[str, list[list[str]]] = {}
+    for row in rows:
+        cells = [row["label"], row.get("set_size", "")]
+        for column in metric_columns:
+            ours = row[column]
+            theirs = paper.get((row["label"], row["dataset"], column))
+            cells.append(ours if theirs is None else f"{ours} ({theirs:.2f})")
+        blocks.setdefault(f"{row['dataset']} ({row['data']} {row['split']})", []).append(cells)
+    return blocks
+
+
+def write_table_image(
+    path: Path,
+    title: str,
+    rows: Sequence[Mapping[str, str]],
+    metric_columns: Sequence[str],
+    paper: Mapping[tuple[str, str, str], float] | None = None,
+) -> Path:
+    """Draw the table CSV's `rows` (as `bench.paper.tables.read_csv` returns them) to a PNG at
+    `path`, written atomically; metric columns are in the CSV's units (metres, rates)."""
+    plt = _pyplot()
+    blocks = table_cells(rows, metric_columns, paper or {})
+    header = ["method", "|K|", *metric_columns]
+    heights = [len(b) + 1 for b in blocks.values()]
+    fig, axes = plt.subplots(
+        len(blocks),
+        1,
+        figsize=(8.5, 0.24 * (sum(heights) + 2 * len(blocks)) + 0.6),
+        squeeze=False,
+        gridspec_kw={"height_ratios": heights},
+    )
+    widths = [0.3, 0.06, *[0.64 / len(metric_columns)] * len(metric_columns)]
+    for ax, (name, cells) in zip(axes[:, 0], blocks.items(), strict=True):
+        ax.axis("off")
+        ax.set_title(name, fontsize=9, loc="left")
+        drawn = ax.table(
+            cellText=cells, colLabels=header, colWidths=widths, bbox=(0.0, 0.0, 1.0, 1.0), cellLoc="center"
+        )
+        drawn.auto_set_font_size(False)
+        drawn.set_fontsize(8)
+        for (r, _), cell in drawn.get_celld().items():
+            if r == 0:
+                cell.set_text_props(weight="bold")
+                cell.set_facecolor("#e8e8e8")
+    note = "cells: ours (the paper's, where it reports the cell); metres for minADE/minFDE, rates for MR"
+    fig.suptitle(f"{title}\n{note}", fontsize=9)
+    return save_png(fig, path)
+
+
+def paper_lookup(cells: Sequence[Any]) -> dict[tuple[str, str, str], float]:
+    """(label, dataset, column) -> the paper's value, from `bench.paper.tables.paper_cells`."""
+    return {(c.label, c.dataset, c.column): c.paper for c in cells}

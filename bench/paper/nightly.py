@@ -1,10 +1,10 @@
-"""The nightly check on the tiny real subsets (`python -m bench.nightly`, run by `tox -e nightly`).
+"""The nightly check on the tiny real subsets (`python -m bench.paper.nightly`, run by `tox -e nightly`).
 
 For each subset of the shared data folder that is present, compute the table rows that real data
 of that size allows and compare them with the stored goldens in `results/nightly/<subset>/`
 (computed by this suite, not the paper's numbers) within the table's own tolerances
-(`bench.tables.compare_to_golden`). Each subset is first checked against the sha256 manifest
-(`bench.subsets`, `results/nightly/subsets.sha256.json`). With `CI=true` (GitHub Actions sets it)
+(`bench.paper.tables.compare_to_golden`). Each subset is first checked against the sha256 manifest
+(`bench.paper.subsets`, `results/nightly/subsets.sha256.json`). With `CI=true` (GitHub Actions sets it)
 a missing or unverified subset fails the run (exit 2, one line naming it and the fetch command)
 before anything is computed; elsewhere it is skipped with a message. A tolerance break exits 1.
 
@@ -13,7 +13,7 @@ learned table (`table_main_learned.csv`) trains the CPU configs of MTP and Cover
 real data, where a subset can be split with no overlap: on the Argoverse 2 sensor logs one log
 trains and the other validates; the ScenarioNet nuScenes v1.0-mini scenes are split by scene. Its golden holds each learned cell's mean, sample std and seed
 count over `LEARNED_GOLDEN_SEEDS`; the nightly trains one seed and checks each cell with
-the tables' spread rule (`bench.tables.compare_to_golden`: mean +- max(4 std, floor)). The embedded tables and figures are the other half
+the tables' spread rule (`bench.paper.tables.compare_to_golden`: mean +- max(4 std, floor)). The embedded tables and figures are the other half
 of the nightly run (`tox -e tables`).
 
 The data folder: `--data`, else `$TRAJSET_NIGHTLY_DATA`, else `../shared/data` beside the checkout.
@@ -32,16 +32,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
-from bench import per_sample
 from bench.core.errors import BenchError
-from bench.subsets import MANIFEST, load_manifest, verify
-from bench.tables import (
-    MAIN,
+from bench.paper import per_sample
+from bench.paper.specs import MAIN, TEST, DatasetColumn, Row, TableSpec
+from bench.paper.subsets import MANIFEST, load_manifest, verify
+from bench.paper.tables import (
     RESULTS_DIR,
-    TEST,
-    DatasetColumn,
-    Row,
-    TableSpec,
     build_table,
     check_table_output,
     compare_to_golden,
@@ -59,7 +55,7 @@ MAIN_WITH_SCENARIONET: Final = dataclasses.replace(
 )
 
 
-# Learned rows on real data: the CPU configs (`bench.tables.row_config`, the embedded
+# Learned rows on real data: the CPU configs (`bench.paper.tables.row_config`, the embedded
 # profile: `*_cpu` at `EMBEDDED_EPOCHS`) trained on a subset's train part and scored on its
 # val part, which share no scene. Two rows keep the training small: MTP (no set) and CoverNet
 # eps = 2 m (the main table's row). CV on the same val part is the reference row. Goldens hold
@@ -155,7 +151,7 @@ def default_data() -> Path:
     """`$TRAJSET_NIGHTLY_DATA`, else `../shared/data` beside the checkout (it may not exist)."""
     if env := os.environ.get("TRAJSET_NIGHTLY_DATA"):
         return Path(env)
-    return Path(__file__).resolve().parent.parent.parent / "shared" / "data"
+    return Path(__file__).resolve().parents[3] / "shared" / "data"  # bench/paper/ -> beside the checkout
 
 
 def in_ci() -> bool:
@@ -190,7 +186,7 @@ def run_learned(subset: Subset, data: Path, out: Path, goldens: Path, update: bo
     """Train and score `subset`'s learned table at `seeds` into `out/<subset>/` (through the run
     store, so a second night with the same code trains nothing) and compare it with its
     multi-seed golden (or write the golden when `update`); returns the problems."""
-    from bench.table_image import write_table_image
+    from bench.paper.drawing import write_table_image
 
     learned = subset.learned
     if learned is None:
@@ -225,7 +221,7 @@ def run_learned(subset: Subset, data: Path, out: Path, goldens: Path, update: bo
 def run_subset(subset: Subset, data: Path, out: Path, goldens: Path, update: bool) -> list[str]:
     """Compute `subset`'s tables into `out/<subset>/` and compare them with `goldens/<subset>/`;
     returns the tolerance breaks (or writes the goldens when `update`)."""
-    from bench.table_image import write_table_image
+    from bench.paper.drawing import write_table_image
 
     root = data / subset.path
     problems = []
@@ -263,7 +259,7 @@ def run_subset(subset: Subset, data: Path, out: Path, goldens: Path, update: boo
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the nightly real-subset check; 0 when every present subset matches, 1 on a tolerance break."""
-    parser = argparse.ArgumentParser(prog="python -m bench.nightly", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m bench.paper.nightly", description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=None, help="shared data folder (default: see module doc)")
     parser.add_argument("--out", type=Path, required=True, help="output folder: <subset>/<table>.csv and .png")
     parser.add_argument("--goldens", type=Path, default=GOLDEN_DIR, help="golden folder (default results/nightly)")
@@ -294,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             others = f" (and {len(unusable) - 1} more subsets)" if len(unusable) > 1 else ""
             print(
                 f"nightly: error: CI is set and real subset {first} is unusable, {why}{others}; "
-                f"fetch them with `trajset-bench data subsets fetch {data}` (or `python -m bench.subsets fetch {data}`)",
+                f"fetch them with `trajset-bench data subsets fetch {data}` (or `python -m bench.paper.subsets fetch {data}`)",
                 file=sys.stderr,
             )
             return 2

@@ -45,9 +45,9 @@ from bench.core.bootstrap import (
 )
 from bench.core.errors import DataFormatError, OutputError
 from bench.core.outputs import check_output_file, read_marker
+from bench.core.scoring import PerSample
 from bench.core.typing import NDArrayFloat
-from bench.scoring import PerSample
-from bench.tables import FLOAT_FORMAT, PER_SAMPLE, TableSpec
+from bench.paper.specs import FLOAT_FORMAT, PER_SAMPLE, TableSpec
 
 FORMAT: Final = "trajset-bench per-sample errors 1"
 SUFFIX: Final = ".per_sample.npz"
@@ -136,7 +136,7 @@ def _keyed(results: Sequence[PerSample | None]) -> list[tuple[tuple[str, ...], P
 
 
 def from_records(spec: TableSpec, records: Iterable[Mapping[str, Any]]) -> list[RowErrors]:
-    """The per-sample errors of `bench.tables.build_table` records (their `PER_SAMPLE`
+    """The per-sample errors of `bench.paper.tables.build_table` records (their `PER_SAMPLE`
     results, one per seed), in the first seed's scoring order; a record without keyed
     per-sample values is left out."""
     out = []

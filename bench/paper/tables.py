@@ -13,15 +13,31 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, Literal
+from typing import TYPE_CHECKING, Any, Final
 
 from bench.core.atomic import write_text_atomic
 from bench.core.errors import BenchError, DataFormatError, MissingDataError, OutputError, UnknownNameError
 from bench.core.outputs import check_not_dataroot, check_output_file, read_marker
 from bench.core.unit_write import text_file, write_unit
+from bench.paper.specs import (
+    COLUMNS,
+    EMBEDDED_EPOCHS,
+    EXTRA_COLUMNS,
+    FLOAT_FORMAT,
+    GOLDEN_MIN_SEEDS,
+    PER_SAMPLE,
+    PROVENANCE_COLUMNS,
+    SEED_STATS,
+    SPREAD_SIGMAS,
+    Profile,
+    Row,
+    TableSpec,
+    paper_tolerance,
+    seed_stats,
+)
 
 if TYPE_CHECKING:
-    from bench.train_config import TrainConfig
+    from methods.config import TrainConfig
 
 
 def _results_dir() -> Path:
@@ -35,272 +51,6 @@ def _results_dir() -> Path:
 
 
 RESULTS_DIR: Final = _results_dir()
-FLOAT_FORMAT: Final = "{:.4f}"
-
-
-@dataclass(frozen=True)
-class DatasetColumn:
-    """One dataset block of a table.
-
-    Attributes:
-        dataset: adapter name.
-        paper_suffix: suffix of this dataset's columns in the paper CSV (`av`, `ns`), or ''.
-        embedded_split: split used on the embedded dataset.
-        real_split: split the paper reports on real data.
-    """
-
-    dataset: str
-    paper_suffix: str
-    embedded_split: str
-    real_split: str
-
-
-@dataclass(frozen=True)
-class Row:
-    """One row of a table.
-
-    Attributes:
-        label: the row label as the paper prints it.
-        method: a registered name: a baseline (`bench.core.registry.METHODS`) is run as it is; a
-            learned method (`bench.core.registry.LEARNED`) is trained through the run store from
-            the profile's base config with `params` applied.
-        params: config overrides (field, value) for a learned row.
-        set_param: how the paper tells rows of one method apart (`eps=2`, `size=16`), '' if none.
-    """
-
-    label: str
-    method: str
-    params: tuple[tuple[str, Any], ...] = ()
-    set_param: str = ""
-
-
-@dataclass(frozen=True)
-class TableSpec:
-    """A paper table: which rows, on which datasets, with which metrics and tolerances.
-
-    Attributes:
-        name: CSV stem (`table_main`).
-        latex_label: the table's label in the paper source.
-        rows: the computed rows.
-        datasets: dataset blocks.
-        metrics: CSV column -> harness metric key.
-        flavour: metric flavour (README, "Metric definitions").
-        tolerance: per CSV column, the largest difference from the golden copy accepted for
-            baseline rows (deterministic numpy).
-        learned_tolerance: per CSV column, the floor of a learned cell's spread tolerance
-            (`spread_tolerance`); 0 keeps a column exact (set sizes, sample counts).
-        seeds: training seeds of the learned rows. With more than one, each metric column
-            is the mean over seeds, beside `<column>_std` (sample std), `_min` and `_max`,
-            and `n_seeds`; the provenance columns list each seed's run, `;`-separated.
-        primary: the metric column a leaderboard ranks by, lower is better (`bench.leaderboards`).
-    """
-
-    name: str
-    latex_label: str
-    rows: tuple[Row, ...]
-    datasets: tuple[DatasetColumn, ...]
-    metrics: tuple[tuple[str, str], ...]
-    flavour: str = "paper"
-    tolerance: tuple[tuple[str, float], ...] = ()
-    learned_tolerance: tuple[tuple[str, float], ...] = ()
-    ks: tuple[int, ...] = (1, 5, 10)
-    default_datasets: tuple[str, ...] = ("argoverse1", "nuscenes")
-    seeds: tuple[int, ...] = (0,)
-    primary: str = "minADE5"
-
-    def __post_init__(self) -> None:
-        """A primary metric that is not one of the table's columns is a spec bug."""
-        if self.primary not in {c for c, _ in self.metrics}:
-            raise ValueError(f"{self.name}: primary metric {self.primary!r} is not one of its columns")
-
-
-def _eps(value: float) -> Row:
-    return Row(
-        f"CoverNet (eps = {value:g} m)", "covernet", (("set_epsilon_m", value), ("set_size", None)), f"eps={value:g}"
-    )
-
-
-def _multipath(size: int | None = None, eps: float | None = None) -> Row:
-    tag = f"size={size}" if size is not None else f"eps={eps:g}"
-    label = f"MultiPath ({size} anchors)" if size is not None else f"MultiPath (eps = {eps:g} m)"
-    return Row(label, "multipath", (("set_size", size), ("set_epsilon_m", eps)), tag)
-
-
-def _is_rate(column: str) -> bool:
-    """Whether a CSV column is a rate (miss rates, DAC) rather than a distance in metres."""
-    return column.startswith(("MR", "DAC"))
-
-
-def _tolerances(columns: Sequence[str], metres: float, rate: float) -> tuple[tuple[str, float], ...]:
-    """Per-column tolerances: `rate` for miss rates and DAC, `metres` for the rest; exact counts."""
-    return (*((c, rate if _is_rate(c) else metres) for c in columns), ("samples", 0.0))
-
-
-_MAIN_METRICS: Final = (
-    ("minADE1", "minADE_1"),
-    ("minADE5", "minADE_5"),
-    ("minADE10", "minADE_10"),
-    ("MR5_2m", "MissRate_5_2"),
-    ("minFDE1", "minFDE_1"),
-)
-# Baselines are deterministic numpy: float noise only, the same on every machine.
-_BASELINE_TOL: Final = 1e-3
-# A learned cell of a golden is the mean over `GOLDEN_MIN_SEEDS` or more training seeds,
-# stored with its sample std (`<column>_std`) and seed count (`n_seeds`). A one-seed run on any
-# machine must lie within mean +- max(SPREAD_SIGMAS * std, floor): torch's kernels round
-# differently on another CPU family (or under another ATEN_CPU_CAPABILITY), the short
-# embedded trainings then drift apart like another seed does, so the seed spread is the
-# measured scale of that drift (README, "Tolerances from the seed spread"). Why 4 std, not 3:
-# with 5 seeds, 3 sample stds is about a 95% prediction interval per cell (Student t, 4
-# degrees of freedom), so over the 120 learned cells of the main table a correct run breaks
-# one now and then; measured, a table trained under ATEN_CPU_CAPABILITY=default had one cell
-# at 3.05 std (and none beyond), while a table trained on shuffled targets still breaks 17
-# cells in 7 of its 8 learned rows at 4 std (tests/data/table_main/). The floors
-# (`learned_tolerance`) keep a cell whose seeds happen to agree from becoming exact.
-SPREAD_SIGMAS: Final = 4.0
-GOLDEN_MIN_SEEDS: Final = 5
-_LEARNED_FLOOR_M: Final = 0.05
-_LEARNED_FLOOR_RATE: Final = 0.03
-
-MAIN: Final = TableSpec(
-    name="table_main",
-    latex_label="tab:main-results",
-    rows=(
-        Row("Constant velocity", "cv"),
-        Row("Physics oracle", "physics_oracle"),
-        Row("MTP", "mtp"),
-        _multipath(size=16),
-        _multipath(size=64),
-        _multipath(eps=3.0),
-        _multipath(eps=2.0),
-        _eps(3.0),
-        _eps(2.0),
-        _eps(1.0),
-    ),
-    datasets=(
-        DatasetColumn("argoverse1", "av", "val", "val"),
-        DatasetColumn("nuscenes", "ns", "mini_val", "val"),
-        DatasetColumn("argoverse2", "", "val", "val"),
-    ),
-    metrics=_MAIN_METRICS,
-    tolerance=_tolerances([c for c, _ in _MAIN_METRICS], _BASELINE_TOL, _BASELINE_TOL),
-    learned_tolerance=(
-        *_tolerances([c for c, _ in _MAIN_METRICS], _LEARNED_FLOOR_M, _LEARNED_FLOOR_RATE),
-        ("set_size", 0.0),
-    ),
-    # The paper's two datasets, plus an Argoverse 2 block (10 Hz, 5 s history, 6 s horizon)
-    # that the paper does not report: computed, never compared with a paper cell.
-    default_datasets=("argoverse1", "nuscenes", "argoverse2"),
-)
-
-
-def _wce(label: str, weighting: str, tag: str, **extra: Any) -> Row:
-    params = (("set_epsilon_m", 1.0), ("set_size", None), ("ce_weighting", weighting), *extra.items())
-    return Row(label, "covernet", params, tag)
-
-
-_WCE_METRICS: Final = (
-    ("minADE1", "minADE_1"),
-    ("minADE5", "minADE_5"),
-    ("MR5_2m", "MissRate_5_2"),
-    ("meandist5", "top5_mean_distance"),
-)
-WCE: Final = TableSpec(
-    name="table_wce",
-    latex_label="tab:modified-cross-entropy-loss",
-    rows=(
-        _wce("CE", "none", "none"),
-        *(_wce("Max l2 WCE", "wce_max", f"wce_max tau={t:g}", wce_tau_m=t) for t in (2.0, 3.0, 1000.0)),
-        *(_wce("Mean l2 WCE", "wce_mean", f"wce_mean tau={t:g}", wce_tau_m=t) for t in (2.0, 3.0, 1000.0)),
-        _wce("Avoid Nearby WCE", "avoid_nearby", "avoid_nearby radius=2", avoid_radius_m=2.0),
-    ),
-    datasets=(DatasetColumn("argoverse1", "av", "val", "val"),),
-    metrics=_WCE_METRICS,
-    learned_tolerance=_tolerances([c for c, _ in _WCE_METRICS], _LEARNED_FLOOR_M, _LEARNED_FLOOR_RATE),
-    default_datasets=("argoverse1",),
-)
-
-_RESIDUAL_METRICS: Final = (("residual_l1", "residual_l1"), ("residual_linf", "residual_linf"), ("minADE5", "minADE_5"))
-RESIDUALS: Final = TableSpec(
-    name="table_residuals",
-    latex_label="tab:residuals",
-    rows=(_multipath(size=16), _multipath(size=64), _multipath(eps=3.0), _multipath(eps=2.0)),
-    datasets=(DatasetColumn("argoverse1", "av", "val", "val"),),
-    metrics=_RESIDUAL_METRICS,
-    learned_tolerance=(
-        *_tolerances([c for c, _ in _RESIDUAL_METRICS], _LEARNED_FLOOR_M, _LEARNED_FLOOR_RATE),
-        ("set_size", 0.0),
-    ),
-    default_datasets=("argoverse1",),
-    seeds=(0, 1, 2),  # the direction (residuals shrink as anchors grow) is measured over seeds
-    primary="residual_l1",
-)
-
-_TEST_METRICS: Final = (
-    ("minADE1", "minADE_1"),
-    ("minADE6", "minADE_6"),
-    ("minFDE6", "minFDE_6"),
-    ("MR6_2m", "MissRate_6_2"),
-)
-TEST: Final = TableSpec(
-    name="table_test",
-    latex_label="tab:argoverse-leaderboard",
-    rows=(
-        Row("CV (val, not test)", "cv"),
-        Row("MultiPath* (val, not test)", "multipath", (("set_epsilon_m", 2.0), ("set_size", None)), "eps=2"),
-        Row("CoverNet* (val, not test)", "covernet", (("set_epsilon_m", 2.0), ("set_size", None)), "eps=2"),
-    ),
-    datasets=(DatasetColumn("argoverse1", "av", "val", "val"),),
-    metrics=_TEST_METRICS,
-    flavour="argoverse1",
-    ks=(1, 6),
-    primary="minADE6",  # the paper's Table 3 reports minADE_1 and minADE_6 only
-    tolerance=_tolerances([c for c, _ in _TEST_METRICS], _BASELINE_TOL, _BASELINE_TOL),
-    learned_tolerance=(
-        *_tolerances([c for c, _ in _TEST_METRICS], _LEARNED_FLOOR_M, _LEARNED_FLOOR_RATE),
-        ("set_size", 0.0),
-    ),
-    default_datasets=("argoverse1",),
-)
-TABLES: Final = {spec.name.removeprefix("table_"): spec for spec in (MAIN, WCE, RESIDUALS, TEST)}
-Profile = Literal["embedded", "paper"]
-# The embedded profile trains the CPU configs (0.5 m/px 200 x 200, small CNN, Adam) for
-# fewer epochs than the paper's 20, so the whole main table trains in minutes on 2 cores.
-EMBEDDED_EPOCHS: Final = 10
-
-# Real data against the paper, cell by cell: tight enough to tell adjacent rows apart (the
-# main table's neighbouring rows differ by 0.03 to 0.2 m in minADE_5 and 0.01 to 0.1 in the
-# miss rate), so a reproduction within it says which row is which.
-PAPER_TOLERANCE_M: Final = 0.05
-PAPER_TOLERANCE_RATE: Final = 0.02
-
-
-def paper_tolerance(column: str) -> float:
-    """The reproduction tolerance of a CSV column: rates and DAC vs. metres."""
-    return PAPER_TOLERANCE_RATE if _is_rate(column) else PAPER_TOLERANCE_M
-
-
-COLUMNS: Final = ("table", "label", "method", "dataset", "split", "protocol", "data", "flavour", "seed", "samples")
-EXTRA_COLUMNS: Final = ("set_param", "set_size", "data_id")
-PROVENANCE_COLUMNS: Final = ("code_version", "git_sha", "config_hash", "run_key")
-SEED_STATS: Final = ("std", "min", "max")
-# A `build_table` record's per-seed `bench.scoring.PerSample`s, for `bench.per_sample` (not a CSV column).
-PER_SAMPLE: Final = "_per_sample"
-
-
-def table_names() -> tuple[str, ...]:
-    """Every name `table NAME` accepts: the tables, then the figures (`bench.figures`)."""
-    from bench.figures import FIGURES
-
-    return (*TABLES, *FIGURES)
-
-
-def get_table(name: str) -> TableSpec:
-    """A table spec by short name (`main`)."""
-    try:
-        return TABLES[name]
-    except KeyError:
-        raise UnknownNameError(f"unknown table {name!r}; known: {', '.join(table_names())}") from None
 
 
 def metric_columns(spec: TableSpec, rows: Sequence[dict[str, Any]] = ()) -> tuple[str, ...]:
@@ -320,10 +70,11 @@ def row_config(
     overrides: Sequence[tuple[str, Any]] = (),
 ) -> TrainConfig:
     """The training config of a learned row: the profile's base for the row's method on
-    `dataset` (the CPU config for `embedded`, `bench.train_config.paper_config` for `paper`),
+    `dataset` (the CPU config for `embedded`, `methods.config.paper_config` for `paper`),
     with the row's parameters, then `overrides` (config field, value; `table --override`).
     An override that names no field of the config is an `UnknownNameError`."""
-    from bench.train_config import ConfigFieldError, make_config, named_configs, paper_config
+    from bench.training.configs import named_configs, paper_config
+    from methods.config import ConfigFieldError, make_config
 
     if profile == "embedded":
         # a method without a named CPU config (one a user added) starts from its class's
@@ -347,7 +98,7 @@ def row_config(
 
 
 def _provenance_fields() -> dict[str, Any]:
-    from bench.provenance import code_version, git_sha
+    from bench.core.provenance import code_version, git_sha
 
     return {"code_version": code_version(), "git_sha": git_sha() or ""}
 
@@ -369,16 +120,16 @@ def build_table(
     jobs: int = 1,
 ) -> list[dict[str, Any]]:
     """Compute every row of `spec` (or just `rows`) on each dataset; one dict per (row,
-    dataset). Learned rows train through the run store (`bench.runs.ensure_run`), once per
+    dataset). Learned rows train through the run store (`bench.training.store.ensure_run`), once per
     seed: `seeds` (default the spec's; `seed` is the one-seed shorthand); a multi-seed spec
     reports each metric's mean over them with its std, min and max (`metric_columns`).
     Baseline rows read their split with `workers` processes (the numbers do not depend on it);
     `overrides` (config field, value) apply to every learned row's config (`row_config`).
-    The runs the store lacks train first, `jobs` at once (`bench.runs.ensure_runs`)."""
+    The runs the store lacks train first, `jobs` at once (`bench.training.store.ensure_runs`)."""
     from bench.core.registry import LEARNED
     from bench.datasets import data_id, open_dataset
-    from bench.harness import evaluate_method
-    from bench.runs import ensure_runs
+    from bench.evaluation.harness import evaluate_method
+    from bench.training.store import ensure_runs
 
     if seed is not None and seeds is not None:
         raise ValueError("give seed or seeds, not both")
@@ -469,9 +220,8 @@ def base_record(
 def seed_means(spec: TableSpec, per_seed: Sequence[dict[str, Any]]) -> dict[str, float | int]:
     """Each metric column of a row from its per-seed metrics (harness keys: `minADE_5`):
     the value itself for a one-seed spec; else the mean, sample std (ddof 1; 0 for one
-    seed), min, max and n. A metric the results lack is a `DataFormatError` naming it."""
-    import numpy as np
-
+    seed), min, max and n (`bench.paper.specs.seed_stats`). A metric the results lack is a
+    `DataFormatError` naming it."""
     lacking = sorted({key for _, key in spec.metrics for m in per_seed if key not in m})
     if lacking:
         raise DataFormatError(f"table {spec.name} needs {', '.join(lacking)}, which the results do not have")
@@ -479,11 +229,12 @@ def seed_means(spec: TableSpec, per_seed: Sequence[dict[str, Any]]) -> dict[str,
     stats = len(spec.seeds) > 1 or len(per_seed) > 1
     out: dict[str, float | int] = {}
     for col, key in spec.metrics:
-        values = np.array([float(m[key]) for m in per_seed])
-        out[col] = float(values.mean())
-        if stats:
-            std = float(values.std(ddof=1)) if values.size > 1 else 0.0
-            out.update({f"{col}_std": std, f"{col}_min": float(values.min()), f"{col}_max": float(values.max())})
+        values = [float(m[key]) for m in per_seed]
+        if not stats:
+            out[col] = values[0]
+            continue
+        s = seed_stats(values)
+        out.update({col: s["mean"], f"{col}_std": s["std"], f"{col}_min": s["min"], f"{col}_max": s["max"]})
     if stats:
         out["n_seeds"] = len(per_seed)
     return out
@@ -509,8 +260,8 @@ def _learned_metrics(
     overrides: Sequence[tuple[str, Any]] = (),
 ) -> dict[str, Any]:
     """Train (or find) the row's run and score it on the block's split."""
-    from bench.runs import config_hash, ensure_run, run_key
     from bench.training import evaluate_run
+    from bench.training.store import config_hash, ensure_run, run_key
 
     config = learned_config(row, adapter, profile, seed, overrides)
     run_dir = ensure_run(config, root, store=store, progress=progress)

@@ -237,7 +237,7 @@ def check_method(
 
 def check_run(run_dir: Path, *, raise_on_failure: bool = True) -> list[CheckResult]:
     """`check_method` on a finished run of a learned method (the registered method `run`,
-    `methods.trained.TrainedMethod`), under the protocol it was trained for, on embedded
+    `bench.training.trained.TrainedMethod`), under the protocol it was trained for, on embedded
     samples with their maps. A learned method is checked this way: through what it learned.
     A run that cannot be loaded raises the `BenchError` naming its file before any check
     runs (bad input, not a failed check)."""

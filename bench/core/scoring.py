@@ -105,7 +105,7 @@ def check_method_output(
     for the B samples `keys`, or holds a NaN, an infinity or a coordinate beyond
     `MAX_ABS_COORD_M`: the line names the method and the sample, since a method's output is
     as much an input to the metrics as the data. The one check of method outputs:
-    `bench.harness.evaluate_method` calls it on every batch before scoring, and
+    `bench.evaluation.harness.evaluate_method` calls it on every batch before scoring, and
     `bench.training.evaluate_run` on a run's predictions."""
     traj = np.asarray(trajectories, dtype=np.float64)
     probs = np.asarray(probabilities, dtype=np.float64)

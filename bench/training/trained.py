@@ -4,7 +4,7 @@
 run's raster preset, runs the trained trunk and the head's decoding, keeps the 10 most
 likely modes and maps them from the agent frame to the global frame, with the head's
 per-sample diagnostics (MultiPath's residual norms) in the `PredictionBatch`. So a run
-scores through `bench.harness.evaluate_method` and `bench.scoring.Scorer` on any split of
+scores through `bench.evaluation.harness.evaluate_method` and `bench.core.scoring.Scorer` on any split of
 its dataset, exactly as a baseline does; on the run's own cached validation split it gives
 the same numbers as `bench.training.evaluate_run` (tested). The run is loaded by
 `bench.training.rundir`, which reads the run's own files and opens no dataset.

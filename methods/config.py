@@ -1,14 +1,9 @@
-"""Typed training configs, stored with every run, and the named ones.
+"""The method config contract: typed training configs, stored with every run.
 
 `TrainConfig` is what every learned method shares; `SetMethodConfig` adds a trajectory set;
 each learned method's module declares its own frozen class on one of them (its head names
-it as `config_class`), so adding a method edits nothing here.
-
-Paper settings (SPEC 7.2): 20 epochs, global batch 32, lr 1e-3 x 0.9 per epoch, SGD with
-momentum 0.9 and weight decay 5e-4 (the paper names no optimizer; a co-author's CoverNet
-recipe), ResNet-50 at 0.25 m/px 400 x 400. CPU configs shrink the image, backbone and
-hidden layer so the embedded default trains in seconds; they use Adam, which converges in
-few epochs, and say so.
+it as `config_class`), so adding a method edits nothing here. The named configs (the CPU
+ones and the paper's, SPEC 7.2) are `bench.training.configs`, above the methods.
 
 Every field is checked when a config is built (`TrainConfig.__post_init__`), from its
 annotation alone: a `Literal` field must be one of its names (a method's own name, or the
@@ -23,13 +18,11 @@ from __future__ import annotations
 import math
 import types
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, replace
-from functools import cache
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Final, Literal, Union, get_args, get_origin, get_type_hints
 
-from bench.core.errors import DataFormatError, MissingDataError, UnknownNameError
-from bench.core.jsonio import read_json_object
+from bench.core.errors import DataFormatError
 from bench.core.registry import DATASETS, LEARNED
 from bench.core.validate import dumps_strict
 from bench.inputs.raster import RASTER_PRESETS
@@ -56,7 +49,7 @@ def _same_names(choice: Any, registry: Mapping[str, Any], where: str) -> None:
     """The `Literal` a field is typed with must list exactly the registry's names, so the
     names an error message offers are the ones the suite can run."""
     if set(get_args(choice)) != set(registry):
-        raise RuntimeError(f"train_config: {sorted(get_args(choice))} differ from {where} {sorted(registry)}")
+        raise RuntimeError(f"methods.config: {sorted(get_args(choice))} differ from {where} {sorted(registry)}")
 
 
 _same_names(DatasetName, DATASETS, "bench.core.registry.DATASETS")
@@ -123,7 +116,7 @@ def _unwrap(hint: Any) -> tuple[Any, Bounds | None, bool]:
         args = [a for a in get_args(hint) if a is not type(None)]
         optional = len(args) < len(get_args(hint))
         if len(args) != 1:
-            raise TypeError(f"train_config: unsupported annotation {hint!r}")
+            raise TypeError(f"methods.config: unsupported annotation {hint!r}")
         hint = args[0]
     return hint, bounds, optional
 
@@ -140,7 +133,7 @@ def field_problem(value: Any, hint: Any) -> str | None:
         return f"must be one of {', '.join(map(str, names))}; got {value!r}"
     word = _TYPE_WORDS.get(base)
     if word is None:
-        raise TypeError(f"train_config: unsupported annotation {hint!r}")
+        raise TypeError(f"methods.config: unsupported annotation {hint!r}")
     if base is bool:
         ok = isinstance(value, bool)
     elif base is int:
@@ -414,87 +407,6 @@ def field_hints(cls: type[TrainConfig]) -> dict[str, Any]:
     return _HINTS[cls]
 
 
-# The paper: "a ResNet-50 backbone with pretrained ImageNet weights" (torchvision's model
-# zoo); every paper config is `paper_base(method)` with its data and set replaced.
-PAPER_SETTINGS: Final[dict[str, Any]] = dict(
-    raster="paper",
-    backbone="resnet50",
-    backbone_weights=IMAGENET_WEIGHTS,
-    hidden=4096,
-    epochs=20,
-    batch_size=32,
-    lr=1e-3,
-    lr_decay=0.9,
-    optimizer="sgd",
-    momentum=0.9,
-    weight_decay=5e-4,
-    workers=4,
-    inputs="streamed",  # Argoverse train's raw raster cache would be ~99 GB
-)
-# The paper builds Argoverse sets from 60,000 training futures, nuScenes sets from all of them.
-PAPER_ARGOVERSE_SET_FUTURES: Final = 60_000
-
-
-def paper_base(method: str) -> TrainConfig:
-    """The paper's training settings (`PAPER_SETTINGS`) on the method's defaults."""
-    return replace(make_config(method, name=f"{method}_paper"), **PAPER_SETTINGS)
-
-
-def paper_config(method: str, dataset: str, name: str | None = None, **fields_: Any) -> TrainConfig:
-    """`paper_base(method)` on `dataset`: nuScenes trains on `train` and evaluates on `val`,
-    and an Argoverse set is built from `PAPER_ARGOVERSE_SET_FUTURES` training futures."""
-    base = paper_base(method)
-    data: dict[str, Any] = {"dataset": dataset}
-    if dataset == "nuscenes":
-        data.update(train_split="train", val_split="val")
-    if base.needs_set and dataset == "argoverse1":
-        data["set_max_samples"] = PAPER_ARGOVERSE_SET_FUTURES
-    return replace(base, name=name or f"{method}_paper_{dataset}", **data, **fields_)
-
-
-@cache
-def named_configs() -> dict[str, TrainConfig]:
-    """The named configs (`train --config NAME`): CPU ones that train the embedded default in
-    seconds, and the paper's."""
-    configs = (
-        make_config("covernet", name="covernet_cpu"),
-        make_config("covernet", name="covernet_offroad_cpu", offroad_lambda=1.0),
-        make_config("covernet", name="covernet_wce_cpu", ce_weighting="wce_max", wce_tau_m=3.0),
-        make_config("multipath", name="multipath_cpu"),
-        make_config("mtp", name="mtp_cpu"),
-        paper_config("covernet", "argoverse1", "covernet_paper_argoverse_eps2"),
-        paper_config("covernet", "argoverse1", "covernet_offroad_paper_argoverse_eps2", offroad_lambda=1.0),
-        paper_config("covernet", "nuscenes", "covernet_paper_nuscenes_eps2"),
-        paper_config("multipath", "argoverse1", "multipath_paper_argoverse_64", set_size=64),
-        paper_config("mtp", "nuscenes", "mtp_paper_nuscenes"),
-    )
-    return {c.name: c for c in configs}
-
-
 def option_name(field: str) -> str:
     """The `train` option that overrides `field` (`train_fraction` -> `--train-fraction`)."""
     return "--" + field.replace("_", "-")
-
-
-def load_config(name_or_file: str, **overrides: Any) -> TrainConfig:
-    """A named config or a JSON file (an object of TrainConfig fields), with field
-    overrides from the command line (None values are ignored)."""
-    path = Path(name_or_file)
-    source: Path | None = None
-    named = named_configs()
-    if name_or_file in named:
-        base = named[name_or_file]
-    elif path.suffix == ".json" or path.exists():
-        if not path.exists():
-            raise MissingDataError("config file does not exist", path=path)
-        source = path
-        base = config_from_dict(read_json_object(path, what="config file"), source=path)
-    else:
-        raise UnknownNameError(f"unknown config {name_or_file!r}; named configs: {', '.join(named)}")
-    clean = {k: v for k, v in overrides.items() if v is not None}
-    try:
-        return replace(base, **clean)
-    except ConfigFieldError as exc:
-        if exc.field in clean:
-            raise DataFormatError(f"{option_name(exc.field)} {exc.problem}") from None
-        raise DataFormatError(f"config field {exc.field!r} {exc.problem}", path=source) from None

@@ -15,7 +15,7 @@ that differs from the manifest is the user's: it is reported, never overwritten.
 with one line naming the first file that differs or is missing.
 
 Standard library only (urllib, tarfile, hashlib), so the nightly workflow runs it as
-`python -m bench.subsets fetch DIR` before anything else is installed.
+`python -m bench.paper.subsets fetch DIR` before anything else is installed.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from bench.core.errors import BenchError, DataFormatError, MissingDataError
 
 # The manifest lives in the `results` package beside the nightly goldens (package data), found
 # from this file so that a bare checkout (the workflow's fetch step) needs nothing installed.
-MANIFEST: Final = Path(__file__).resolve().parent.parent / "results" / "nightly" / "subsets.sha256.json"
+MANIFEST: Final = Path(__file__).resolve().parents[2] / "results" / "nightly" / "subsets.sha256.json"  # bench/paper/ -> the checkout
 MANIFEST_FORMAT: Final = 1
 EXIT_MISMATCH: Final = 1  # verify: a file differs or is missing; fetch: some file could not be placed
 CHUNK_BYTES: Final = 1 << 20
@@ -373,7 +373,7 @@ def run_fetch(root: Path, manifest: Manifest, subsets: Sequence[str] | None = No
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of `fetch` and `verify` (the CLI's `data subsets` and `python -m bench.subsets`)."""
+    """The options of `fetch` and `verify` (the CLI's `data subsets` and `python -m bench.paper.subsets`)."""
     p.add_argument("dir", type=Path, metavar="DIR", help="the data folder (laid out as ../shared/data)")
     p.add_argument("--only", nargs="+", default=None, metavar="SUBSET", help="these subsets (default: all)")
     p.add_argument("--manifest", type=Path, default=MANIFEST, help="the sha256 manifest (default: the shipped one)")
@@ -388,8 +388,8 @@ def run(command: str, args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m bench.subsets fetch|verify DIR`: the same as `trajset-bench data subsets`."""
-    parser = argparse.ArgumentParser(prog="python -m bench.subsets", description=__doc__.splitlines()[0])
+    """`python -m bench.paper.subsets fetch|verify DIR`: the same as `trajset-bench data subsets`."""
+    parser = argparse.ArgumentParser(prog="python -m bench.paper.subsets", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name in ("fetch", "verify"):
         add_arguments(sub.add_parser(name))

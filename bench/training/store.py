@@ -1,7 +1,7 @@
 """The run store: every trained model a table needs, trained once and found again.
 
 A run is keyed by a hash of the resolved config, the data's identity and the code version
-(`bench.provenance.code_version`). `ensure_run(config)` returns the run folder, training it
+(`bench.core.provenance.code_version`). `ensure_run(config)` returns the run folder, training it
 only when no complete run with that key exists (an interrupted one is resumed from its
 checkpoint), so two tables that share a model train it once and rebuilding a CSV never
 retrains. A complete run's `run.json` records its provenance: key, config hash, code
@@ -23,9 +23,9 @@ from typing import Any, Final
 
 from bench.core.atomic import write_text_atomic
 from bench.core.jsonio import read_json_object
+from bench.core.provenance import code_version, provenance
 from bench.core.validate import dumps_strict
-from bench.provenance import code_version, provenance
-from bench.train_config import TrainConfig
+from methods.config import TrainConfig
 
 RUNS_ENV: Final = "TRAJSET_BENCH_RUNS"
 

@@ -1,7 +1,7 @@
 """Leaderboards: every stored row of a paper table in one CSV format, split into blocks of
 rows computed on the same data, and ranked by the table's primary metric.
 
-`results/leaderboards/<table>.csv` (one per table of `bench.tables.TABLES`) holds, in order:
+`results/leaderboards/<table>.csv` (one per table of `bench.paper.specs.TABLES`) holds, in order:
 
 - the paper's rows, transcribed from `results/paper/<table>.csv` (kind `transcribed`);
 - for tab:argoverse-leaderboard, the published rows the paper quotes from the Argoverse
@@ -18,7 +18,7 @@ or `real`; `data_id` (`bench.datasets.data_id`) names the exact data of a comput
 rows are ranked together only when they share dataset, split, `data` and `data_id`
 (`blocks`). A transcribed block's `samples` is the size of the paper's split.
 
-Beside each leaderboard, `<table>.per_sample.npz` (`bench.per_sample`) holds the per-sample
+Beside each leaderboard, `<table>.per_sample.npz` (`bench.paper.per_sample`) holds the per-sample
 errors of the computed rows that have them, so `compare` can pair a new row with them
 (`per_sample_rows` keeps only errors that give their row's stored numbers).
 """
@@ -34,15 +34,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, NoReturn
 
-from bench import tables
 from bench.core.atomic import write_text_atomic
 from bench.core.errors import DataFormatError, OutputError
 from bench.core.outputs import check_output_file
 from bench.core.registry import DATASETS, get_dataset
 from bench.core.validate import describe_value
-from bench.per_sample import RowErrors, matches, row_key
-from bench.per_sample import read as read_per_sample
-from bench.tables import FLOAT_FORMAT, RESULTS_DIR, TableSpec, _is_rate, metric_columns, read_csv
+from bench.paper.per_sample import RowErrors, matches, row_key
+from bench.paper.per_sample import read as read_per_sample
+from bench.paper.specs import COLUMNS, EXTRA_COLUMNS, FLOAT_FORMAT, PROVENANCE_COLUMNS, TableSpec, is_rate
+from bench.paper.tables import RESULTS_DIR, metric_columns, read_csv
 
 IDENTITY_COLUMNS: Final = (
     "table",
@@ -60,7 +60,8 @@ IDENTITY_COLUMNS: Final = (
     "flavour",
     "seed",
 )
-PROVENANCE_COLUMNS: Final = ("source", "code_version", "git_sha", "config_hash", "run_key")
+# A leaderboard row says first where it came from (transcribed or computed), then the table provenance.
+BOARD_PROVENANCE_COLUMNS: Final = ("source", *PROVENANCE_COLUMNS)
 TRANSCRIBED: Final = "transcribed"
 COMPUTED: Final = "computed"
 PAPER_DATA: Final = "paper"
@@ -80,7 +81,7 @@ ROW_KEY: Final = ("kind", "label", "set_param", "dataset", "split", "data", "dat
 
 def columns(spec: TableSpec) -> tuple[str, ...]:
     """The leaderboard CSV's columns for `spec`: identity, metric columns, provenance."""
-    return (*IDENTITY_COLUMNS, *(c for c, _ in spec.metrics), *PROVENANCE_COLUMNS)
+    return (*IDENTITY_COLUMNS, *(c for c, _ in spec.metrics), *BOARD_PROVENANCE_COLUMNS)
 
 
 def leaderboard_path(spec: TableSpec, folder: Path | None = None) -> Path:
@@ -95,7 +96,7 @@ DATA_ID: Final = re.compile(r"[0-9a-f]{12}")
 
 def _metric_problem(column: str, text: str) -> str | None:
     """Why `text` cannot be a value of the metric column `column`, or None: a metric is a
-    finite distance in metres (never below 0), or a rate (`tables._is_rate`) in [0, 1]."""
+    finite distance in metres (never below 0), or a rate (`bench.paper.specs.is_rate`) in [0, 1]."""
     try:
         value = float(text)
     except ValueError:
@@ -104,7 +105,7 @@ def _metric_problem(column: str, text: str) -> str | None:
         return f"{describe_value(value)} is not a finite number"
     if value < 0:
         return f"{text} is negative; a metric is a distance or a rate, never below 0"
-    if _is_rate(column) and value > 1:
+    if is_rate(column) and value > 1:
         return f"{text} is above 1; {column} is a rate, a fraction in [0, 1]"
     return None
 
@@ -224,10 +225,10 @@ def read_table_rows(spec: TableSpec, path: Path, *, added: bool = False) -> list
     header = list(rows[0]) if rows else []
     required = [*(c for c in IDENTITY_COLUMNS if c not in ("kind", "data_id")), *(c for c, _ in spec.metrics)]
     allowed = (
-        *tables.COLUMNS,
-        *tables.EXTRA_COLUMNS,
+        *COLUMNS,
+        *EXTRA_COLUMNS,
         *metric_columns(spec, [{"n_seeds": ""}]),
-        *tables.PROVENANCE_COLUMNS,
+        *PROVENANCE_COLUMNS,
         *columns(spec),
     )
     _check_header(path, header, required, allowed, f"a table CSV of {spec.name}")

@@ -1,4 +1,4 @@
-"""Commands for a method of your own: `check` (`bench.checks`), `compare` (`bench.compare`) and `leaderboard` (`bench.leaderboards`)."""
+"""Commands for a method of your own: `check` (`bench.evaluation.checks`), `compare` (`bench.leaderboards.compare`) and `leaderboard` (`bench.leaderboards.boards`)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any, Final
 
+from bench.cli.options import POSITIVE_INT, SEED, output, pairs, run_store_path, table_seeds
 from bench.core.errors import BenchError, OutputError
 from bench.core.outputs import check_output_file, read_marker
 
@@ -48,69 +49,41 @@ def _check_outputs(paths: list[Path], dataroots: list[Any]) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     """`compare`: score a method, run or submission under a table's protocol and rank it among the stored rows."""
     from adapters.synthetic.generate import default_dataroot
-    from bench import leaderboards
-    from bench.cli import _output, _pairs, _table_seeds
-    from bench.compare import (
-        Candidate,
-        format_comparison_csv,
-        format_markdown,
-        method_rows,
-        rank,
-        ranking_panels,
-        run_rows,
-        submission_rows,
-        unpaired_notes,
-        with_uncertainty,
-    )
-    from bench.figures import check_png_output
-    from bench.plots import plot_ranking
-    from bench.tables import get_table, write_table
+    from bench.leaderboards import boards as leaderboards
+    from bench.leaderboards.compare import Candidate, compare, format_comparison_csv, format_markdown, ranking_panels
+    from bench.paper.drawing import plot_ranking
+    from bench.paper.figures import check_png_output
+    from bench.paper.specs import get_table
+    from bench.paper.tables import write_table
 
     candidate = Candidate(args.method, args.config, args.run, args.submission, args.label)
     spec = get_table(args.table)
     known = [d.dataset for d in spec.datasets]
-    roots: dict[str, str | None] = dict(_pairs(args.dataroot, "--dataroot", "PATH", known))
-    splits = _pairs(args.split, "--split", "SPLIT", known)
+    roots: dict[str, str | None] = dict(pairs(args.dataroot, "--dataroot", "PATH", known))
+    splits = pairs(args.split, "--split", "SPLIT", known)
     board_path = args.leaderboard or leaderboards.leaderboard_path(spec)
-    board = leaderboards.read(board_path, spec)
-    out = _output(args.out, "compare")
-    stored_errors, errors_note = _stored_errors(board_path, spec)
+    out = output(args.out, "compare")
     csv_path, md_path = out / f"compare_{spec.name}.csv", out / f"compare_{spec.name}.md"
     png_path = out / f"compare_{spec.name}.png"
     inputs = [r if r is not None else default_dataroot() for r in roots.values()] or [default_dataroot()]
     _check_outputs([csv_path, md_path], inputs)
     check_png_output(png_path, dataroots=inputs)
-    progress = sys.stderr.isatty()
-    if candidate.method is not None:
-        datasets = args.datasets or [*spec.default_datasets, *(d for d in roots if d not in spec.default_datasets)]
-        unused = sorted((set(roots) | set(splits)) - set(datasets))
-        if unused:
-            raise BenchError(f"--dataroot/--split name {', '.join(unused)}, which --datasets leaves out")
-        mine = method_rows(
-            spec, candidate, datasets, roots, splits, seeds=_table_seeds(args), store=args.runs, progress=progress
-        )
-    elif candidate.run is not None:
-        if args.datasets or roots or splits:
-            raise BenchError("--run is scored on its own validation split; drop --datasets, --dataroot and --split")
-        mine = run_rows(spec, candidate.run)
-    else:
-        assert candidate.submission is not None
-        if not args.datasets or len(args.datasets) != 1:
-            raise BenchError("--submission needs --datasets with the one dataset it predicts (nuscenes, argoverse2)")
-        (dataset,) = args.datasets
-        mine = submission_rows(spec, candidate.submission, dataset, roots.get(dataset), splits.get(dataset), args.label)
-    if errors_note:
-        print(f"compare: {errors_note}", file=sys.stderr)
-    ranking = with_uncertainty(
+    comparison = compare(
         spec,
-        rank(spec, board, mine.rows),
-        stored_errors,
-        mine.errors,
+        candidate,
+        datasets=args.datasets,
+        dataroots=roots,
+        splits=splits,
+        seeds=table_seeds(args),
+        store=args.runs,
+        board_path=board_path,
         resamples=args.resamples,
-        seed=args.bootstrap_seed,
+        bootstrap_seed=args.bootstrap_seed,
+        progress=sys.stderr.isatty(),
     )
-    for line in unpaired_notes(ranking):
+    for line in comparison.notes:
         print(f"compare: {line}", file=sys.stderr)
+    ranking = comparison.ranking
     markdown = format_markdown(spec, ranking)
     write_table(csv_path, format_comparison_csv(spec, ranking))
     write_table(md_path, f"{MARKDOWN_TAG}\n{markdown}")
@@ -122,21 +95,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def _stored_errors(board_path: Path, spec: Any) -> tuple[list[Any], str | None]:
-    """The per-sample errors stored beside a leaderboard (`bench.per_sample`), read (and
-    checked) before any work, and the note to print once the work is done: [] and a note
-    without a file."""
-    from bench import per_sample
-
-    path = per_sample.per_sample_path(board_path)
-    if not path.is_file():
-        return [], f"{path} does not exist: no stored row has per-sample errors to pair"
-    return per_sample.read(path, spec), None
-
-
 def _add_table_of(path: Path) -> str:
     """The table a table CSV's rows belong to (its first row's `table`)."""
-    from bench.tables import read_csv
+    from bench.paper.tables import read_csv
 
     rows = read_csv(path)
     if not rows or not rows[0].get("table"):
@@ -146,16 +107,16 @@ def _add_table_of(path: Path) -> str:
 
 def cmd_leaderboard_build(args: argparse.Namespace) -> int:
     """`leaderboard build`: regenerate leaderboards from the stored CSVs, adding real-data rows,
-    into the output folder, with the per-sample errors beside them (`bench.per_sample`); the
+    into the output folder, with the per-sample errors beside them (`bench.paper.per_sample`); the
     stored ones (`results/leaderboards/`) only with `--update-goldens`. A rebuild keeps the
     real rows of the file it replaces (the stored one on a first build)."""
-    from bench import leaderboards, per_sample
-    from bench.cli import _output
-    from bench.tables import TABLES, get_table
+    from bench.leaderboards import boards as leaderboards
+    from bench.paper import per_sample
+    from bench.paper.specs import TABLES, get_table
 
     if args.update_goldens and args.out is not None:
         raise BenchError("--update-goldens rewrites the stored results/leaderboards: drop --out")
-    folder = None if args.update_goldens else _output(args.out, "leaderboard")
+    folder = None if args.update_goldens else output(args.out, "leaderboard")
 
     names = args.names or list(TABLES)
     added: dict[str, list[Path]] = {}
@@ -233,9 +194,9 @@ def _per_sample_table_of(path: Path) -> str:
 
 def cmd_leaderboard_show(args: argparse.Namespace) -> int:
     """`leaderboard show NAME`: print a stored leaderboard, block by block, ranked."""
-    from bench import leaderboards
-    from bench.compare import RankedBlock, format_markdown, with_uncertainty
-    from bench.tables import get_table
+    from bench.leaderboards import boards as leaderboards
+    from bench.leaderboards.compare import RankedBlock, format_markdown, stored_errors, with_uncertainty
+    from bench.paper.specs import get_table
 
     spec = get_table(args.name)
     board_path = args.leaderboard or leaderboards.leaderboard_path(spec)
@@ -245,7 +206,7 @@ def cmd_leaderboard_show(args: argparse.Namespace) -> int:
         for b in leaderboards.blocks(board)
         if not args.datasets or b.dataset in args.datasets
     ]
-    errors, note = _stored_errors(board_path, spec)
+    errors, note = stored_errors(board_path, spec)
     if note:
         print(f"leaderboard: {note}", file=sys.stderr)
     shown = with_uncertainty(spec, shown, errors)
@@ -257,8 +218,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     """`check`: run `check_method` on a registered method, or `check_run` on a trained run;
     exit 1 when a check ran and failed, 2 (one line, as for any bad input) when what is
     to be checked cannot be read (`CHECK_EXIT_CODES`)."""
-    from bench.checks import check_method, check_run
     from bench.core.registry import LEARNED, get_method
+    from bench.evaluation.checks import check_method, check_run
 
     if args.method == "run":
         raise BenchError("--method run is a trained run's method: check the run with --run DIR")
@@ -279,10 +240,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def add_parsers(sub: Any) -> None:
+def add_parser(sub: Any) -> None:
     """Add `check`, `compare` and `leaderboard` to the CLI's subparsers."""
-    from bench.cli import POSITIVE_INT, SEED, run_store_path
-    from bench.tables import TABLES
+    from bench.paper.specs import TABLES
 
     datasets = ("argoverse1", "nuscenes", "argoverse2")
     chk = sub.add_parser(

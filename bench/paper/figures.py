@@ -2,7 +2,7 @@
 
 A figure is a grid: variants (label, learned method, the table row's set parameters,
 figure-specific config overrides) crossed with a parameter grid (config field -> values),
-each point trained at every seed through the run store (`bench.runs.ensure_run`), so a
+each point trained at every seed through the run store (`bench.training.store.ensure_run`), so a
 figure and a table that share a config train it once. Seed statistics (mean, sample std,
 min, max, n) are computed here, in one place; the golden copies live in
 `results/embedded/fig_*.csv` and the tolerances of their comparison in each spec.
@@ -22,89 +22,32 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, Literal
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
-from bench.core.errors import DataFormatError, MissingDataError, OutputError, UnknownNameError
+from bench.core.errors import DataFormatError, MissingDataError, OutputError
 from bench.core.outputs import check_not_dataroot, check_output_file, read_marker
+from bench.core.png import is_suite_png
 from bench.core.unit_write import UnitFile, text_file, write_unit
-from bench.tables import EMBEDDED_EPOCHS, FLOAT_FORMAT, Row, read_csv, row_config
+from bench.paper.specs import (
+    DATA_COLUMNS,
+    FIGURE_COLUMNS,
+    FIGURE_PROVENANCE_COLUMNS,
+    FLOAT_FORMAT,
+    SEED_STATS,
+    SOURCE,
+    FigureSpec,
+    Point,
+    Row,
+    Variant,
+    seed_stats,
+)
+from bench.paper.tables import read_csv, row_config
 
 if TYPE_CHECKING:
     from bench.core.typing import NDArrayAny
-    from bench.train_config import TrainConfig
-
-FigureKind = Literal["grid", "dac_by_rank", "qualitative", "sets"]
-Point = tuple[tuple[str, Any], ...]
-SEED_STATS: Final = ("std", "min", "max")
-FIGURE_COLUMNS: Final = ("figure", "latex_label", "label")
-DATA_COLUMNS: Final = ("data", "data_id")  # after each figure's dataset and split columns
-PROVENANCE_COLUMNS: Final = ("code_version", "git_sha", "config_hash", "run_key", "source")
-SOURCE: Final = "computed by trajset-bench"
-PNG_SOFTWARE: Final = "trajset-bench figures"  # written into every PNG, so a rerun knows the file is ours
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One curve or panel of a figure.
-
-    Attributes:
-        label: the legend entry.
-        method: a learned method (`bench.core.registry.LEARNED`), trained from the embedded
-            profile's base config, like a table row.
-        params: the table row's config parameters (the trajectory set), so a figure point
-            equal to a table row is the same run.
-        set_param: the table row's set tag (`eps=2`), part of the run's config name.
-        extra: figure-specific config overrides (off-road lambda, map-only epochs).
-    """
-
-    label: str
-    method: str
-    params: tuple[tuple[str, Any], ...] = ()
-    set_param: str = ""
-    extra: tuple[tuple[str, Any], ...] = ()
-
-
-@dataclass(frozen=True)
-class FigureSpec:
-    """A paper figure: what is trained, on which data, measured how, with which tolerances.
-
-    Attributes:
-        name: CSV and PNG stem (`fig_pretrain`).
-        latex_label: the figure's label in the paper source.
-        kind: which builder computes it (`grid`: metrics per variant and grid point;
-            `dac_by_rank`: DAC of the i-th most likely mode; `qualitative`: one scene's
-            top modes; `sets`: the trajectory sets, no training).
-        variants: the curves / panels.
-        grid: config field -> values; every variant is trained at every point.
-        dataset, split: the embedded dataset and the split scored.
-        metrics: CSV column -> harness metric key (`grid`).
-        seeds: training seeds; every measured number is reported as the mean over them with
-            its sample std, min, max and n.
-        epochs: training epochs of every run (the embedded profile's by default).
-        ranks: mode ranks of `dac_by_rank` (1..ranks).
-        top_k: modes drawn per panel (`qualitative`).
-        key: the CSV columns that identify a row for the golden comparison.
-        tolerance: CSV column -> the largest difference from the golden copy accepted.
-        description: one line for `table --list`.
-    """
-
-    name: str
-    latex_label: str
-    kind: FigureKind
-    variants: tuple[Variant, ...]
-    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
-    dataset: str = "argoverse1"
-    split: str = "val"
-    metrics: tuple[tuple[str, str], ...] = ()
-    seeds: tuple[int, ...] = (0, 1, 2)
-    epochs: int = EMBEDDED_EPOCHS
-    ranks: int = 10
-    top_k: int = 5
-    key: tuple[str, ...] = ("label",)
-    tolerance: tuple[tuple[str, float], ...] = ()
-    description: str = ""
+    from methods.config import TrainConfig
 
 
 @dataclass(frozen=True)
@@ -131,100 +74,6 @@ class FigureData:
     def title(self) -> str:
         """The title's note on the data: `, real data 3f2a1c0b9e8d`."""
         return f", {self.kind} data {self.data_id}"
-
-
-_EPS2_PARAMS: Final = (("set_epsilon_m", 2.0), ("set_size", None))
-# The same 0.05 m / 0.03 the tables accept for learned rows: training is bit-exact on one
-# platform, not across BLAS builds.
-_LEARNED_TOL_M: Final = 0.05
-_LEARNED_TOL_RATE: Final = 0.03
-# Map-only pretraining: SPEC 7.3's recommendation (5 epochs of Omega on agent-free rasters of
-# the whole train split), then the usual fine-tuning epochs on the fraction.
-MAP_ONLY_EPOCHS: Final = 5
-# Nested fractions of the 200 embedded AV1 training samples: 32, 64, 128 and 200 samples.
-# The smallest is one batch of 32 (the loader drops incomplete batches, so 0.1 = 20 samples
-# would train nothing), and each step roughly doubles the data, as the paper's log axis does.
-PRETRAIN_FRACTIONS: Final = (0.16, 0.32, 0.64, 1.0)
-
-
-def _covernet(label: str, **extra: Any) -> Variant:
-    return Variant(label, "covernet", _EPS2_PARAMS, "eps=2", tuple(extra.items()))
-
-
-_PRETRAIN_METRICS: Final = (
-    ("DAC1", "DAC_1"),
-    ("DAC6", "DAC_6"),
-    ("minADE5", "minADE_5"),
-    ("MR5_2m", "MissRate_5_2"),
-)
-PRETRAIN: Final = FigureSpec(
-    name="fig_pretrain",
-    latex_label="fig:pretrain-data-size",
-    kind="grid",
-    variants=(
-        _covernet("lambda = 0", offroad_lambda=0.0),
-        _covernet("lambda = 1", offroad_lambda=1.0),
-        _covernet("lambda = 1 + map-only pretraining", offroad_lambda=1.0, map_only_epochs=MAP_ONLY_EPOCHS),
-    ),
-    grid=(("train_fraction", PRETRAIN_FRACTIONS),),
-    metrics=_PRETRAIN_METRICS,
-    key=("label", "train_fraction"),
-    tolerance=tuple(
-        (c, _LEARNED_TOL_RATE if c.startswith(("DAC", "MR")) else _LEARNED_TOL_M) for c, _ in _PRETRAIN_METRICS
-    )
-    + (("n_train", 0.0), ("samples", 0.0)),
-    description="CoverNet eps 2: DAC, minADE5, MR5 vs training fraction; lambda 0 / 1 / 1 + map-only pretraining",
-)
-DAC: Final = FigureSpec(
-    name="fig_dac",
-    latex_label="fig:off-road-mode-prob",
-    kind="dac_by_rank",
-    variants=(_covernet("CoverNet (eps = 2 m)"),),
-    grid=(("offroad_lambda", (0.0, 1.0, 10.0)),),
-    key=("offroad_lambda", "rank"),
-    tolerance=(("DAC", _LEARNED_TOL_RATE), ("samples", 0.0)),
-    description="CoverNet eps 2: DAC of the i-th most likely mode, i = 1..10, for lambda 0 / 1 / 10",
-)
-QUALITATIVE: Final = FigureSpec(
-    name="fig_qualitative",
-    latex_label="fig:image-examples",
-    kind="qualitative",
-    variants=(_covernet("CoverNet (eps = 2 m)"),),
-    grid=(("offroad_lambda", (0.0, 1.0, 10.0)),),
-    seeds=(0,),
-    key=("offroad_lambda", "kind", "mode_rank", "step"),
-    tolerance=(
-        ("sample_index", 0.0),
-        ("probability", _LEARNED_TOL_RATE),
-        ("x_m", _LEARNED_TOL_M),
-        ("y_m", _LEARNED_TOL_M),
-    ),
-    description="one embedded AV1 val scene: the input raster and the top-5 modes for lambda 0 / 1 / 10 (seed 0)",
-)
-_SET_TOL_M: Final = 1e-3  # the greedy cover is deterministic numpy: float noise only
-SETS: Final = FigureSpec(
-    name="fig_sets",
-    latex_label="fig:traj-set-viz",
-    kind="sets",
-    variants=(
-        Variant("eps = 2 m", "covernet", _EPS2_PARAMS, "eps=2"),
-        Variant("eps = 3 m", "covernet", (("set_epsilon_m", 3.0), ("set_size", None)), "eps=3"),
-    ),
-    split="train",
-    seeds=(0,),
-    key=("label", "member", "step"),
-    tolerance=(("size", 0.0), ("source_samples", 0.0), ("x_m", _SET_TOL_M), ("y_m", _SET_TOL_M)),
-    description="the eps 2 and eps 3 m sets of CoverNet and MultiPath from the embedded AV1 train futures (no training)",
-)
-FIGURES: Final = {spec.name.removeprefix("fig_"): spec for spec in (PRETRAIN, DAC, QUALITATIVE, SETS)}
-
-
-def get_figure(name: str) -> FigureSpec:
-    """A figure spec by short name (`pretrain`)."""
-    try:
-        return FIGURES[name]
-    except KeyError:
-        raise UnknownNameError(f"unknown figure {name!r}; known: {', '.join(FIGURES)}") from None
 
 
 def grid_points(spec: FigureSpec) -> list[Point]:
@@ -274,8 +123,8 @@ def measure(
     """Train (or find in the run store) every (variant, grid point, seed) of `spec` on
     `dataroot` (None: the embedded dataset) and score it on the spec's split
     (`bench.training.evaluate_run`, paper flavour)."""
-    from bench.runs import config_hash, ensure_run, run_key
     from bench.training import evaluate_run
+    from bench.training.store import config_hash, ensure_run, run_key
 
     out = []
     for variant in spec.variants:
@@ -290,15 +139,6 @@ def measure(
                     )
                 )
     return out
-
-
-def seed_stats(values: Sequence[float]) -> dict[str, float | int]:
-    """Mean, sample std (ddof 1; 0 for one seed), min, max and n of per-seed values."""
-    a = np.asarray(values, dtype=np.float64)
-    if a.size == 0 or not np.all(np.isfinite(a)):
-        raise ValueError(f"seed statistics need finite values, got {list(values)}")
-    std = float(a.std(ddof=1)) if a.size > 1 else 0.0
-    return {"mean": float(a.mean()), "std": std, "min": float(a.min()), "max": float(a.max()), "n": int(a.size)}
 
 
 def _stat_fields(column: str, values: Sequence[float]) -> dict[str, Any]:
@@ -316,7 +156,7 @@ def _stat_columns(column: str) -> tuple[str, ...]:
 
 
 def _provenance(group: Sequence[Measurement]) -> dict[str, Any]:
-    from bench.provenance import code_version, git_sha
+    from bench.core.provenance import code_version, git_sha
 
     return {
         "code_version": code_version(),
@@ -357,7 +197,7 @@ def build_grid(
     spec: FigureSpec, seeds: Sequence[int], store: Path | None, progress: bool, data: FigureData
 ) -> FigureResult:
     """Metrics per (variant, grid point): the mean over seeds with std, min, max and n."""
-    from bench.plots import plot_grid
+    from bench.paper.drawing import plot_grid
 
     fields = [f for f, _ in spec.grid]
     rows = []
@@ -389,7 +229,7 @@ def build_grid(
         "seeds",
         "n_seeds",
         *(c for col, _ in spec.metrics for c in _stat_columns(col)),
-        *PROVENANCE_COLUMNS,
+        *FIGURE_PROVENANCE_COLUMNS,
     )
     x = fields[0]
     metrics = [c for c, _ in spec.metrics]
@@ -410,7 +250,7 @@ def build_dac_by_rank(
     spec: FigureSpec, seeds: Sequence[int], store: Path | None, progress: bool, data: FigureData
 ) -> FigureResult:
     """Long form (lambda, rank, DAC): the DAC of the i-th most likely mode, mean over seeds."""
-    from bench.plots import plot_dac_by_rank
+    from bench.paper.drawing import plot_dac_by_rank
 
     fields = [f for f, _ in spec.grid]
     rows = []
@@ -448,7 +288,7 @@ def build_dac_by_rank(
         "samples",
         "seeds",
         "n_seeds",
-        *PROVENANCE_COLUMNS,
+        *FIGURE_PROVENANCE_COLUMNS,
     )
     return FigureResult(
         spec, columns, rows, lambda path: plot_dac_by_rank(rows, spec, fields[0], path, data=data.title())
@@ -470,9 +310,9 @@ def predictions(run_dir: Path, split: str = "val") -> Predictions:
     """Decode a finished run's top-10 modes on its `split` cache (the role, `val` or `train`,
     whatever the split's name) and test each on the map."""
     from bench.core.geometry import agent_to_global
+    from bench.core.scoring import offroad_matrix
     from bench.datasets import open_dataset
     from bench.inputs.feature_cache import FeatureCache
-    from bench.scoring import offroad_matrix
     from bench.training import load_trained, predict_cache
 
     _config, head, trunk, meta = load_trained(run_dir)
@@ -503,7 +343,7 @@ def build_qualitative(
     CSV of the drawn trajectories (agent frame, metres), probabilities and on-road flags."""
     from bench.core.metrics import per_sample_dac
     from bench.inputs.feature_cache import FeatureCache
-    from bench.plots import plot_qualitative
+    from bench.paper.drawing import plot_qualitative
 
     field_name = spec.grid[0][0]
     group = list(measure(spec, seeds[:1], store=store, progress=progress, dataroot=data.dataroot))
@@ -563,7 +403,7 @@ def build_qualitative(
         "step",
         "x_m",
         "y_m",
-        *PROVENANCE_COLUMNS,
+        *FIGURE_PROVENANCE_COLUMNS,
     )
     image = np.array(cache.rasters[index])
     raster = cache.raster_config
@@ -580,9 +420,9 @@ def build_sets(
     per (member, step), agent frame (x right, y forward), metres."""
     from bench.datasets import open_dataset
     from bench.inputs.trajsets import build_trajectory_set
-    from bench.plots import plot_sets
-    from bench.runs import config_hash
-    from bench.train_config import SetMethodConfig
+    from bench.paper.drawing import plot_sets
+    from bench.training.store import config_hash
+    from methods.config import SetMethodConfig
 
     adapter = open_dataset(spec.dataset, data.dataroot, spec.split)
     rows: list[dict[str, Any]] = []
@@ -591,7 +431,7 @@ def build_sets(
         config = figure_config(spec, variant, (), seeds[0])
         assert isinstance(config, SetMethodConfig), f"{config.method} has no trajectory set to draw"
         ts = build_trajectory_set(adapter, adapter.protocol, dataset=spec.dataset, **config.set_build_options())
-        from bench.provenance import code_version, git_sha
+        from bench.core.provenance import code_version, git_sha
 
         common = {
             **_identity(spec, variant.label),
@@ -633,7 +473,7 @@ def build_sets(
         "step",
         "x_m",
         "y_m",
-        *PROVENANCE_COLUMNS,
+        *FIGURE_PROVENANCE_COLUMNS,
     )
     return FigureResult(spec, columns, rows, lambda path: plot_sets(sets, spec, path, data=data.title()))
 
@@ -696,9 +536,9 @@ def build_figure(
     """Compute a figure: train what it needs through the run store (`store`, else the
     default), at `seeds` (default the spec's), on `dataset` / `dataroot` / `split` (default:
     the spec's, on the embedded dataset; `figure_on`). The runs the store lacks train first,
-    `jobs` at once (`bench.runs.ensure_runs`)."""
+    `jobs` at once (`bench.training.store.ensure_runs`)."""
     from bench.datasets import data_id, open_dataset
-    from bench.runs import ensure_runs
+    from bench.training.store import ensure_runs
 
     chosen = tuple(seeds) if seeds is not None else spec.seeds
     if not chosen:
@@ -742,29 +582,15 @@ def _is_figure_csv(path: Path) -> bool:
     return tuple(header[: len(FIGURE_COLUMNS)]) == FIGURE_COLUMNS
 
 
-def is_suite_png(path: Path) -> bool:
-    """Whether `path` is a PNG the suite wrote (it carries the `PNG_SOFTWARE` tag)."""
-    return _is_figure_png(path)
-
-
 def check_png_output(path: Path, *, dataroots: Sequence[Path | str | None] = ()) -> None:
     """Refuse, before any work, a PNG output that overlaps a dataroot or would replace a file
     the suite did not write (the rule `check_figure_output` applies to a figure's files)."""
     check_output_file(path, dataroots=dataroots)
-    if path.exists() and read_marker(path.parent) != "tables" and not _is_figure_png(path):
+    if path.exists() and read_marker(path.parent) != "tables" and not is_suite_png(path):
         raise OutputError(
             "exists and is not a PNG trajset-bench wrote; the suite replaces only its own files, so choose another --out",
             path=path,
         )
-
-
-def _is_figure_png(path: Path) -> bool:
-    try:
-        with path.open("rb") as fh:
-            head = fh.read(4096)
-    except OSError:
-        return False
-    return head.startswith(b"\x89PNG") and PNG_SOFTWARE.encode() in head
 
 
 def check_figure_output(spec: FigureSpec, out_dir: Path, *, dataroots: Sequence[Path | str | None] = ()) -> None:
@@ -772,7 +598,7 @@ def check_figure_output(spec: FigureSpec, out_dir: Path, *, dataroots: Sequence[
     suite did not write: an existing CSV / PNG is replaced only in a folder the suite created
     or when it is one of the suite's figure files."""
     check_not_dataroot(out_dir, dataroots, "--out")
-    for path, ours in zip(figure_paths(spec, out_dir), (_is_figure_csv, _is_figure_png), strict=True):
+    for path, ours in zip(figure_paths(spec, out_dir), (_is_figure_csv, is_suite_png), strict=True):
         check_output_file(path, dataroots=dataroots)
         if path.exists() and read_marker(path.parent) != "tables" and not ours(path):
             raise OutputError(
@@ -783,7 +609,7 @@ def check_figure_output(spec: FigureSpec, out_dir: Path, *, dataroots: Sequence[
 
 
 def write_figure(result: FigureResult, out_dir: Path) -> tuple[Path, Path]:
-    """Write the figure's CSV and PNG (`bench.plots`) into `out_dir` as one unit
+    """Write the figure's CSV and PNG (`bench.paper.drawing`) into `out_dir` as one unit
     (`bench.core.unit_write`): both replace their earlier versions, or neither does; a folder
     this call creates is marked as the suite's."""
     csv_path, png_path = figure_paths(result.spec, out_dir)

@@ -1,0 +1,1 @@
+"""Leaderboards (`boards`) and `compare`, which ranks a method against them."""
