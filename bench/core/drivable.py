@@ -16,7 +16,7 @@ SUBPIXEL_BITS: Final = 4  # cv2.fillPoly fixed-point precision: 1/16 px
 NUSCENES_MASK_RESOLUTION_M: Final = 0.1  # nuscenes-devkit's OffRoadRate mask: 10 px/m
 NUSCENES_SPLINE_POINTS: Final = 200
 # The ground-truth compliance guard (issue 18): real maps put 0.91-0.98 of the real ground-truth
-# futures wholly on the drivable area (nuScenes through ScenarioNet; README "Drivable area"), a
+# futures wholly on the drivable area (nuScenes through ScenarioNet; docs/protocols.md "Drivable-area compliance"), a
 # mask missing every intersection put 0.19 there. Below this, DAC on the split measures the mask.
 GT_COMPLIANCE_WARN_BELOW: Final = 0.8
 

@@ -5,7 +5,7 @@ same frame for predictions and ground truth), metres. Modes are ranked by probab
 stable descending sort; a sample with fewer than k valid modes is scored on the modes it has,
 as nuscenes-devkit does (so single-mode methods give the same value for every k).
 
-Named flavours (README, "Metric definitions"). Each miss rule is its reference's, down to
+Named flavours (docs/protocols.md, "Metric definitions"). Each miss rule is its reference's, down to
 a distance of exactly 2 m (tests/test_metrics.py, `test_miss_at_exactly_the_threshold`):
 `paper` follows the paper's MissRate_{k,d} (section 5.3 "Metrics": its formula sets the
 indicator on min over modes of max_tau ||s_tau - s^_tau|| <= d, the condition of a hit, so
@@ -26,7 +26,7 @@ than tolerance"); `argoverse1` follows argoverse-api's `get_displacement_errors_
   top-k probabilities are renormalised to sum to 1 (av2's `compute_brier_fde(...,
   normalize=True)` on the top k; at k = K = 6 with a challenge submission, whose
   probabilities sum to 1, the renormalisation changes nothing). Brier needs probabilities
-  >= 0 whose top-k sum is positive. Sources (README, "Metric definitions"): the Argoverse 2
+  >= 0 whose top-k sum is positive. Sources (docs/protocols.md, "Metric definitions"): the Argoverse 2
   paper (Wilson et al. 2021, arXiv:2301.00493, section 4.3) defines minADE and minFDE, after
   Argoverse 1, as the average and endpoint error of *the* best forecasted trajectory, and
   Argoverse 1's evaluation (argoverse-api `eval_forecasting.py`) takes that trajectory to be
