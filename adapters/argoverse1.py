@@ -17,12 +17,14 @@ import functools
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Final
 
 import numpy as np
 import pandas as pd
 
-from adapters.argoverse1_batch import COLUMNS, GriddedSequence, one_frame_velocity, read_batch
+from adapters.argoverse1_batch import GriddedSequence, one_frame_velocity, read_batch
+from adapters.argoverse1_csv import COLUMNS, arrow_csv
+from adapters.argoverse1_map import load_city_map
 from adapters.base import DatasetAdapter
 from adapters.readers import require_file
 from bench.core.drivable import DrivableRaster
@@ -164,58 +166,12 @@ def _first_rows(codes: NDArrayInt, n_codes: int) -> NDArrayInt:
     return np.asarray(np.unique(codes, return_index=True)[1], dtype=np.int64)
 
 
-@dataclass(frozen=True)
-class _ArrowCsv:
-    """pyarrow's CSV module and the options every sequence CSV is read with, built once per
-    process (a forked worker inherits them).
-
-    Attributes:
-        pa: the `pyarrow` module.
-        csv: the `pyarrow.csv` module.
-        read_options: one thread per file (the streaming reader over the file's bytes, which
-            is faster on a sequence-sized file than the threaded one and leaves the other cores
-            to `--workers`).
-        convert_options: the `COLUMNS` in that order, TIMESTAMP, X, Y as float64, the others
-            dictionary-encoded as they are parsed (codes in order of first appearance); a cell
-            that pandas reads as missing (its parser's `STR_NA_VALUES`: empty, `NA`, `nan`,
-            `None`, ...) is null, so a float reads as NaN as in pandas and a null string sends
-            the file to the diagnosing reader.
-    """
-
-    pa: Any
-    csv: Any
-    read_options: Any
-    convert_options: Any
-
-
-@functools.cache
-def _arrow_csv() -> _ArrowCsv:
-    """The `_ArrowCsv` of this process."""
-    import pyarrow as pa
-    from pandas._libs.parsers import STR_NA_VALUES  # type: ignore[import-not-found]  # the set pandas reads as missing
-    from pyarrow import csv as pacsv
-
-    types = {"TIMESTAMP": pa.float64(), "X": pa.float64(), "Y": pa.float64()}
-    types.update(dict.fromkeys(("TRACK_ID", "OBJECT_TYPE", "CITY_NAME"), pa.dictionary(pa.int32(), pa.string())))
-    return _ArrowCsv(
-        pa=pa,
-        csv=pacsv,
-        read_options=pacsv.ReadOptions(use_threads=False),
-        convert_options=pacsv.ConvertOptions(
-            column_types=types,
-            include_columns=list(COLUMNS),
-            null_values=sorted(STR_NA_VALUES),
-            strings_can_be_null=True,
-        ),
-    )
-
-
 def _read_with_pyarrow(path: Path) -> SequenceColumns | None:
     """The fast path: pyarrow's CSV reader and vectorised columns, no pandas call. It returns None for
     any file that is not plainly well formed (a parse error, a missing column, an empty or NA-like
     string, a non-finite TIMESTAMP, not exactly one AGENT track) so that `read_sequence_csv` reads
     it again and says exactly what is wrong."""
-    arrow = _arrow_csv()
+    arrow = arrow_csv()
     try:
         data = arrow.pa.BufferReader(path.read_bytes())
         table = arrow.csv.open_csv(
@@ -485,12 +441,8 @@ class Argoverse1Adapter(DatasetAdapter):
 
     def load_map(self, ref: MapRef) -> MapGeometry:
         """The city's lane centrelines from `map_files/` (`adapters.argoverse1_map`), city-frame metres."""
-        from adapters.argoverse1_map import load_city_map
-
         return load_city_map(Path(ref.path), ref.name).geometry
 
     def drivable_raster(self, ref: MapRef) -> DrivableRaster:
         """The city's own 1 m drivable raster, looked up with points rounded to whole metres."""
-        from adapters.argoverse1_map import load_city_map
-
         return load_city_map(Path(ref.path), ref.name).drivable

@@ -27,12 +27,12 @@ from typing import Any, Final
 
 import numpy as np
 
+from adapters.argoverse1_csv import COLUMNS, arrow_csv
 from bench.core.kinematics import headings_from_positions_batch
 from bench.core.protocols import Protocol
 from bench.core.typing import NDArrayBool, NDArrayFloat
 from bench.core.validate import MAX_ABS_COORD_M
 
-COLUMNS: Final = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")  # a sequence CSV's, in order
 HEADER: Final = (",".join(COLUMNS) + "\n").encode()
 
 
@@ -115,9 +115,7 @@ def _parse(datas: list[bytes]) -> Any:
     alone. The files hold no quote (`read_batch` leaves those out). OBJECT_TYPE and CITY_NAME
     are plain strings here (a dictionary costs more than the few lookups `_grid` makes).
     """
-    from adapters.argoverse1 import _arrow_csv
-
-    arrow = _arrow_csv()
+    arrow = arrow_csv()
     body = _joined(datas)
     # one block for the whole batch: one dictionary, no chunks to unify
     read_options = arrow.csv.ReadOptions(use_threads=False, block_size=len(body) + 1)
@@ -167,9 +165,7 @@ def _joined(datas: list[bytes]) -> memoryview:
 def _convert_options() -> Any:
     """The per-file reader's pyarrow conversion options, with OBJECT_TYPE and CITY_NAME as
     plain strings."""
-    from adapters.argoverse1 import _arrow_csv
-
-    arrow = _arrow_csv()
+    arrow = arrow_csv()
     options = arrow.convert_options
     types = dict(zip(options.column_types.keys(), options.column_types.values(), strict=True))
     types.update(dict.fromkeys(("OBJECT_TYPE", "CITY_NAME"), arrow.pa.string()))

@@ -211,9 +211,9 @@ def test_a_file_of_several_blocks_reads_as_one(embedded_root, monkeypatch):
     adapter = av1.Argoverse1Adapter(embedded_root / "argoverse1", "val")
     ids = adapter.scene_ids()[:10]
     whole = [s for sid in ids for s in adapter.iter_scene(sid)]
-    arrow = av1._arrow_csv()
+    arrow = av1.arrow_csv()
     small = arrow.csv.ReadOptions(use_threads=False, block_size=4096)
-    monkeypatch.setattr(av1, "_arrow_csv", lambda: dataclasses.replace(arrow, read_options=small))
+    monkeypatch.setattr(av1, "arrow_csv", lambda: dataclasses.replace(arrow, read_options=small))
     path = adapter.split_folder() / f"{ids[0]}.csv"
     table = arrow.csv.open_csv(arrow.pa.BufferReader(path.read_bytes()), read_options=small).read_all()
     assert table.column(0).num_chunks > 1
