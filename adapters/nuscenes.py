@@ -23,7 +23,6 @@ import numpy as np
 
 from adapters.base import DatasetAdapter
 from adapters.readers import (
-    FieldSpec,
     check_records,
     float_array,
     json_kind,
@@ -32,6 +31,7 @@ from adapters.readers import (
 )
 from bench.core.errors import DataFormatError, MissingDataError, MissingMapError, UnknownNameError
 from bench.core.geometry import quaternion_yaw
+from bench.core.jsonio import JsonType
 from bench.core.protocols import NUSCENES_CHALLENGE, Protocol
 from bench.core.schema import MapGeometry, MapRef, Sample
 from bench.core.typing import NDArrayAny, NDArrayFloat
@@ -439,11 +439,12 @@ class NuScenesAdapter(DatasetAdapter):
         return load_nuscenes_map(Path(ref.path), ref.name)
 
 
-# The layers of a map expansion, as NuScenesMap loads them, with the fields checked before it does.
-MAP_LIST_LAYERS: Final[dict[str, dict[str, FieldSpec]]] = {
+# The layers of a map expansion, as NuScenesMap loads them, with the fields checked before it does
+# (`float`: any JSON number, integers included).
+MAP_LIST_LAYERS: Final[dict[str, dict[str, JsonType]]] = {
     "polygon": {"token": str, "exterior_node_tokens": list, "holes": list},
     "line": {"token": str, "node_tokens": list},
-    "node": {"token": str, "x": (int, float), "y": (int, float)},
+    "node": {"token": str, "x": float, "y": float},
     "drivable_area": {"token": str, "polygon_tokens": list},
     **{
         layer: {"token": str, "polygon_token": str}

@@ -19,13 +19,13 @@ from typing import Any, Final
 
 from nuscenes import NuScenes
 
-from adapters.readers import FieldSpec, check_records, read_json
+from adapters.readers import check_records, read_json
 from bench.core.errors import DataFormatError, MissingDataError
+from bench.core.jsonio import JsonType
 
-NUMBER: Final = (int, float)
-
-# The fields of each table that nuscenes-devkit (NuScenes, PredictHelper) or the adapter read.
-TABLE_FIELDS: Final[dict[str, dict[str, FieldSpec]]] = {
+# The fields of each table that nuscenes-devkit (NuScenes, PredictHelper) or the adapter read
+# (`float`: any JSON number, integers included; see `bench.core.jsonio.JsonType`).
+TABLE_FIELDS: Final[dict[str, dict[str, JsonType]]] = {
     "category": {"token": str, "name": str},
     "attribute": {"token": str},
     "visibility": {"token": str},
@@ -35,7 +35,7 @@ TABLE_FIELDS: Final[dict[str, dict[str, FieldSpec]]] = {
     "ego_pose": {"token": str},
     "log": {"token": str, "location": str},
     "scene": {"token": str, "name": str, "log_token": str},
-    "sample": {"token": str, "scene_token": str, "timestamp": NUMBER},
+    "sample": {"token": str, "scene_token": str, "timestamp": float},
     "sample_data": {"token": str, "sample_token": str, "calibrated_sensor_token": str, "is_key_frame": bool},
     "sample_annotation": {
         "token": str,

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from bench.core.errors import DataFormatError
+from bench.core.jsonio import JsonType, check_fields
 from bench.core.jsonio import json_kind as json_kind
 from bench.core.jsonio import read_json as read_json_value
 from bench.core.jsonio import require_file as require_file
@@ -44,28 +45,12 @@ def read_json(path: Path, *, dataset: str, what: str = "JSON file") -> Any:
     return read_json_value(path, what=what, dataset=dataset, allow_non_finite=True)
 
 
-FieldSpec = type | tuple[type, ...]
-"""The JSON type(s) a record field may have (`int`/`float` for numbers; a bool is never one)."""
-
-
-def _type_ok(value: Any, spec: FieldSpec) -> bool:
-    specs = spec if isinstance(spec, tuple) else (spec,)
-    if isinstance(value, bool):
-        return bool in specs
-    return isinstance(value, specs)
-
-
-def _type_name(spec: FieldSpec) -> str:
-    names = {str: "string", bool: "boolean", list: "array", dict: "object", int: "number", float: "number"}
-    specs = spec if isinstance(spec, tuple) else (spec,)
-    return " or ".join(dict.fromkeys(names.get(s, s.__name__) for s in specs))
-
-
 def check_records(
-    records: Any, fields: Mapping[str, FieldSpec], *, what: str, dataset: str, path: Path
+    records: Any, fields: Mapping[str, JsonType], *, what: str, dataset: str, path: Path
 ) -> list[dict[str, Any]]:
     """`records` (a parsed JSON table) when it is an array of objects holding `fields` of the
-    right JSON types; else `DataFormatError` naming the file and the first bad record."""
+    right JSON types (`bench.core.jsonio.check_fields`: `float` is any JSON number, `int` an
+    integer, a bool neither); else `DataFormatError` naming the file and the first bad record."""
     if not isinstance(records, list):
         raise DataFormatError(
             f"{what} holds a JSON {json_kind(records)}; expected an array of records", dataset=dataset, path=path
@@ -76,16 +61,11 @@ def check_records(
             raise DataFormatError(
                 f"{what}: record {i} is a JSON {json_kind(rec)}, expected an object", dataset=dataset, path=path
             )
+        # every missing field at once, in its own words; then check_fields finds none missing
         if not required <= rec.keys():
             missing = ", ".join(sorted(required - rec.keys()))
             raise DataFormatError(f"{what}: record {i} lacks {missing}", dataset=dataset, path=path)
-        for key, spec in fields.items():
-            if not _type_ok(rec[key], spec):
-                raise DataFormatError(
-                    f"{what}: record {i}: {key} is a JSON {json_kind(rec[key])}, expected {_type_name(spec)}",
-                    dataset=dataset,
-                    path=path,
-                )
+        check_fields(rec, fields, what=f"{what}: record {i}", dataset=dataset, path=path)
     return records
 
 

@@ -13,6 +13,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from adapters.nuscenes import MAP_NAMES, TABLES
 from adapters.synthetic.common import token, write_json
 from adapters.synthetic.simulate import SIM_HZ, Track, simulate_episode
 from adapters.synthetic.town import Town
@@ -21,7 +22,6 @@ from bench.core.kinematics import MOVING_DISPLACEMENT_M
 from bench.core.typing import NDArrayAny
 
 NUSCENES_OFFSET_M: Final = np.array([300.0, 300.0])
-MAP_NAMES: Final = ("singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport")
 MINI_TRAIN: Final = (
     "scene-0061",
     "scene-0553",
@@ -139,24 +139,7 @@ def _tiny_png(path: Path) -> None:
 def write_nuscenes(town: Town, out: Path, seed: int) -> dict[str, int]:
     """Write `out/` as a v1.0-mini dataroot; returns counts per split."""
     rng = np.random.default_rng([seed, 1])
-    tables: dict[str, list[dict[str, Any]]] = {
-        n: []
-        for n in (
-            "category",
-            "attribute",
-            "visibility",
-            "instance",
-            "sensor",
-            "calibrated_sensor",
-            "ego_pose",
-            "log",
-            "scene",
-            "sample",
-            "sample_data",
-            "sample_annotation",
-            "map",
-        )
-    }
+    tables: dict[str, list[dict[str, Any]]] = {n: [] for n in TABLES}
     categories: dict[str, str] = {}
     prediction: dict[str, list[str]] = {}
     logs_by_map: dict[str, list[str]] = {m: [] for m in MAP_NAMES}

@@ -13,15 +13,38 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
 from bench.core.errors import DataFormatError, MissingDataError
 
 JsonType = type | tuple[type, ...]
-"""The type(s) a JSON value may have: `float` admits integers too, `bool` is never an
-integer, `type(None)` admits null."""
+"""The type(s) a JSON value may have: `float` admits integers too (any JSON number), `int`
+only integers, `bool` is never a number, `type(None)` admits null. The one rule for every
+JSON file the suite reads, its own and the datasets' alike: where a number is asked for, an
+integer such as `1` is one; where an integer is asked for (a count, an epoch), `1.0` is not."""
+
+
+@dataclass(frozen=True)
+class JsonRule:
+    """A field's JSON type and a further rule on its value, for what a type alone cannot say
+    (a count is an integer >= 0; an object has exactly these keys).
+
+    Attributes:
+        type: the JSON type(s) the value must have first (see `JsonType`).
+        test: whether a value of that type is acceptable.
+        description: what the value must be, for the message (`a count`).
+    """
+
+    type: JsonType
+    test: Callable[[Any], bool]
+    description: str
+
+
+FieldSpec = JsonType | JsonRule
+"""What `check_fields` asks of one field: a JSON type, or a type and a rule."""
 
 _JSON_NAMES: Final[dict[type, str]] = {
     dict: "object",
@@ -41,7 +64,8 @@ def json_kind(value: Any) -> str:
     return next((name for t, name in _JSON_NAMES.items() if isinstance(value, t)), type(value).__name__)
 
 
-def _spec_name(spec: JsonType) -> str:
+def json_type_name(spec: JsonType) -> str:
+    """The JSON name(s) of the type(s) `spec` admits, for a message (`integer or null`)."""
     types = spec if isinstance(spec, tuple) else (spec,)
     return " or ".join(_JSON_NAMES.get(t, t.__name__) for t in types)
 
@@ -122,26 +146,33 @@ def read_json(path: Path | str, *, what: str, dataset: str | None = None, allow_
 
 def check_fields(
     obj: Mapping[str, Any],
-    required: Mapping[str, JsonType],
+    required: Mapping[str, FieldSpec],
     *,
     what: str,
     path: Path | str | None = None,
     dataset: str | None = None,
+    error: type[DataFormatError] = DataFormatError,
 ) -> None:
     """Refuse `obj` (a parsed JSON object) unless it has every key of `required`, each of
-    the JSON type given there (see `JsonType`)."""
+    the JSON type given there (see `JsonType`) and, for a `JsonRule`, passing its test.
+
+    The refusal is an `error` (a `DataFormatError` or a subclass the caller handles apart,
+    such as a damaged cache that is read again) naming the first missing or bad key.
+    """
     missing = [k for k in required if k not in obj]
     if missing:
-        raise DataFormatError(
+        raise error(
             f"{what} lacks {'key' if len(missing) == 1 else 'keys'} {', '.join(missing)}", dataset=dataset, path=path
         )
     for key, spec in required.items():
-        if not json_type_ok(obj[key], spec):
-            raise DataFormatError(
-                f"{what}: {key} is a JSON {json_kind(obj[key])}, expected {_spec_name(spec)}",
-                dataset=dataset,
-                path=path,
-            )
+        value = obj[key]
+        rule = spec if isinstance(spec, JsonRule) else None
+        json_type = spec.type if isinstance(spec, JsonRule) else spec
+        if not json_type_ok(value, json_type):
+            expected = json_type_name(json_type) if rule is None else rule.description
+            raise error(f"{what}: {key} is a JSON {json_kind(value)}, expected {expected}", dataset=dataset, path=path)
+        if rule is not None and not rule.test(value):
+            raise error(f"{what}: {key} is not {rule.description}", dataset=dataset, path=path)
 
 
 def read_json_object(
@@ -165,7 +196,7 @@ def read_json_list(
     bad = next((i for i, v in enumerate(data) if not json_type_ok(v, item)), None)
     if bad is not None:
         raise DataFormatError(
-            f"{what}: entry {bad} is a JSON {json_kind(data[bad])}, expected {_spec_name(item)}",
+            f"{what}: entry {bad} is a JSON {json_kind(data[bad])}, expected {json_type_name(item)}",
             dataset=dataset,
             path=path,
         )

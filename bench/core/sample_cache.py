@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Final
 
@@ -37,6 +37,7 @@ import numpy as np
 from bench.core.atomic import atomic_dir
 from bench.core.digest import DigestingWriter, digest_problem
 from bench.core.errors import DataFormatError
+from bench.core.jsonio import FieldSpec, JsonRule, check_fields, json_type_ok
 from bench.core.outputs import read_marker
 from bench.core.schema import MapRef, Sample
 from bench.core.typing import NDArrayAny
@@ -76,32 +77,36 @@ class DamagedCache(DataFormatError):
     read (the split is read again from its files and the cache replaced)."""
 
 
-# meta.json's keys and the checks of their values (`read_meta`).
+# meta.json's keys, their JSON types and the rules on their values (`check_meta`).
+def _is_text_map(value: dict[Any, Any], check: Callable[[Any], bool]) -> bool:
+    return all(isinstance(k, str) and check(v) for k, v in value.items())
+
+
 def _is_count(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+    return json_type_ok(value, int) and value >= 0
 
 
-def _is_text_map(value: Any, check: Any) -> bool:
-    return isinstance(value, dict) and all(isinstance(k, str) and check(v) for k, v in value.items())
+def _is_string(value: Any) -> bool:
+    return isinstance(value, str)
 
 
-META_CHECKS: Final = {
-    "count": (_is_count, "a count"),
-    "neighbours": (_is_count, "a count"),
-    "lengths": (lambda v: _is_text_map(v, _is_count) and set(v) == {"H", "T"}, "the H and T lengths"),
-    "constants": (
-        lambda v: _is_text_map(v, lambda x: isinstance(x, str)) and set(v) == set(CONSTANTS),
+_COUNT: Final = JsonRule(int, lambda v: v >= 0, "a count")
+META_FIELDS: Final[dict[str, FieldSpec]] = {
+    "count": _COUNT,
+    "neighbours": _COUNT,
+    "lengths": JsonRule(dict, lambda v: _is_text_map(v, _is_count) and set(v) == {"H", "T"}, "the H and T lengths"),
+    "constants": JsonRule(
+        dict,
+        lambda v: _is_text_map(v, _is_string) and set(v) == set(CONSTANTS),
         f"the strings {', '.join(CONSTANTS)}",
     ),
-    "maps": (
-        lambda v: (
-            isinstance(v, list)
-            and all(isinstance(r, list) and len(r) == 3 and all(isinstance(x, str) for x in r) for r in v)
-        ),
+    "maps": JsonRule(
+        list,
+        lambda v: all(isinstance(r, list) and len(r) == 3 and all(_is_string(x) for x in r) for r in v),
         "a list of [kind, path, name] strings",
     ),
-    "notes": (lambda v: _is_text_map(v, _is_count), "counts by scene"),
-    "digests": (lambda v: _is_text_map(v, lambda x: isinstance(x, str)), "digests by file"),
+    "notes": JsonRule(dict, lambda v: _is_text_map(v, _is_count), "counts by scene"),
+    "digests": JsonRule(dict, lambda v: _is_text_map(v, _is_string), "digests by file"),
 }
 
 
@@ -245,15 +250,11 @@ def _load_meta(folder: Path) -> Any:
 
 
 def check_meta(folder: Path, meta: Any) -> dict[str, Any]:
-    """`meta` when it holds every key of `META_CHECKS` with a value of the right type, else a
+    """`meta` when it holds every key of `META_FIELDS` with a value of the right type, else a
     `DamagedCache` naming the first key that does not."""
     if not isinstance(meta, dict):
         raise DamagedCache(f"{META_JSON} is not an object", path=folder)
-    for name, (check, what) in META_CHECKS.items():
-        if name not in meta:
-            raise DamagedCache(f"{META_JSON} lacks {name!r}", path=folder)
-        if not check(meta[name]):
-            raise DamagedCache(f"{META_JSON}: {name!r} is not {what}", path=folder)
+    check_fields(meta, META_FIELDS, what=META_JSON, path=folder, error=DamagedCache)
     return meta
 
 
