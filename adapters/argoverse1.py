@@ -238,6 +238,10 @@ class Argoverse1Adapter(DatasetAdapter):
     name = "argoverse1"
     splits = ("train", "val", "test_obs", "sample")
     pool_chunk_scenes = BATCH_FILES  # a `--workers` task is one batch
+    submission_format = None
+    default_flavour = "paper"
+    embedded = True
+    open_options = frozenset()
 
     def __init__(self, dataroot: Path | str, split: str | None = None, protocol: Protocol = ARGOVERSE1) -> None:
         self._protocol = protocol
@@ -285,6 +289,11 @@ class Argoverse1Adapter(DatasetAdapter):
         """CSV stems of the split's data folder: numeric names in numeric order, then any others by name."""
         stems = [p.stem for p in self._data_dir().glob("*.csv")]
         return sorted(stems, key=lambda s: (0, int(s), s) if s.isdigit() else (1, 0, s))
+
+    @property
+    def has_maps(self) -> bool:
+        """Whether `map_files/` is present: the maps are optional, and without them no sample has a map."""
+        return self.map_dir is not None
 
     @functools.cached_property
     def map_dir(self) -> Path | None:

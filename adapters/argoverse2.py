@@ -119,6 +119,11 @@ class Argoverse2Adapter(DatasetAdapter):
 
     name = "argoverse2"
     splits = (*SPLITS, "sample", *SAMPLE_SPLITS)
+    has_maps = True  # a scenario's map archive, or a sensor log's map/
+    submission_format = "av2-parquet"  # scenarios only: a sensor log's split is refused when scored from one
+    default_flavour = "av2"  # the AV2 leaderboard's: minADE of the min-FDE mode, brier-minFDE
+    embedded = True
+    open_options = frozenset()
 
     def __init__(self, dataroot: Path | str, split: str | None = None) -> None:
         super().__init__(dataroot, split)

@@ -9,11 +9,12 @@ import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from bench.core import sample_cache as sc
+from bench.core.adapter import DatasetSummary, SubmissionFormat
 from bench.core.drivable import DrivableRaster, fill_unobserved, offroad_modes, rasterize_drivable
 from bench.core.errors import BenchError, MissingDataError, UnknownNameError
 from bench.core.processes import check_process_count
@@ -24,39 +25,15 @@ from bench.core.typing import NDArrayAny, NDArrayInt
 MAX_CACHED_RASTERS = 4
 
 
-@dataclass(frozen=True)
-class DatasetSummary:
-    """Counts for `trajset-bench data summary`."""
-
-    dataset: str
-    split: str
-    protocol: str
-    scenes: int
-    samples: int
-    agents: int
-    hz: float
-    history_steps: int
-    future_steps: int
-    has_map: bool
-    bad_neighbour_frames: int = 0
-    """Frames of unscored (neighbour) tracks whose coordinates, heading or size were
-    non-finite or beyond `bench.core.validate.MAX_ABS_COORD_M`: read as missing, counted here."""
-    gt_drivable_compliance: float | None = None
-    """Fraction of samples whose observed future lies wholly on the drivable area (the points
-    rule of `bench.core.drivable.offroad_modes`, as DAC under the paper flavour); None without
-    maps. A diagnostic of the map: real drivers mostly stay on the road."""
-
-    def as_dict(self) -> dict[str, object]:
-        """JSON-ready mapping."""
-        return dict(self.__dict__)
-
-
 class DatasetAdapter(abc.ABC):
     """Reads one split of one dataset, lazily and in a deterministic order.
 
     Subclasses set `name`, `splits` and `protocol`, and implement `scene_ids`,
     `iter_scene` and `load_map`; one that reads several scenes faster together overrides
-    `read_scenes` (and sets `pool_chunk_scenes` to the scenes it reads at once).
+    `read_scenes` (and sets `pool_chunk_scenes` to the scenes it reads at once). Each sets
+    its capabilities (`bench.core.adapter.Adapter`): `has_maps`, `submission_format`,
+    `default_flavour`, `embedded` and `open_options`, which the top of the suite asks
+    instead of comparing dataset names.
 
     Bad coordinates (NaN, infinity, beyond `MAX_ABS_COORD_M`): in a track the protocol scores
     or conditions on (the predicted agent's history and future) they are an error naming the
@@ -67,6 +44,12 @@ class DatasetAdapter(abc.ABC):
     name: str = ""
     splits: tuple[str, ...] = ()
     pool_chunk_scenes: int = 32  # scenes per `--workers` task: amortises the round trip and the packing
+    # capabilities of the dataset (bench.core.adapter): a new adapter scores no submission,
+    # defaults to the paper's flavour, has no embedded part and takes no option beyond its split
+    submission_format: ClassVar[SubmissionFormat | None] = None
+    default_flavour: ClassVar[str] = "paper"
+    embedded: ClassVar[bool] = False
+    open_options: ClassVar[frozenset[str]] = frozenset()
 
     def __init__(self, dataroot: Path | str, split: str | None = None) -> None:
         self.dataroot = Path(dataroot).expanduser()
@@ -86,6 +69,12 @@ class DatasetAdapter(abc.ABC):
     @abc.abstractmethod
     def protocol(self) -> Protocol:
         """The protocol samples are cut with."""
+
+    @property
+    def has_maps(self) -> bool:
+        """Whether the split's samples refer to maps (`Sample.map_ref` set): True unless an
+        adapter whose maps are optional says otherwise."""
+        return True
 
     def available_splits(self) -> tuple[str, ...]:
         """The splits present under the dataroot."""
@@ -208,8 +197,6 @@ class DatasetAdapter(abc.ABC):
 
     def _cache_location(self) -> tuple[str, Path]:
         """(key, folder) of the split's parsed-sample cache as its files and code are now."""
-        from bench.core import sample_cache as sc
-
         key = _cache_key(self.cache_identity())
         return key, sc.cache_root() / f"{self.name}-{self.split}-{key}"
 
@@ -217,8 +204,6 @@ class DatasetAdapter(abc.ABC):
         """The samples from the cache at `folder` when it is a complete, intact cache of `key`
         (`trust_cache`), else parsed from the files and written there as they go (kept only
         when the read ends)."""
-        from bench.core import sample_cache as sc
-
         meta = _current_cache_meta(folder, key) if trust_cache else None
         if meta is not None:
             try:
@@ -355,8 +340,6 @@ class DatasetAdapter(abc.ABC):
         is read once first (with `workers` processes), whatever `$TRAJSET_BENCH_SAMPLE_CACHE`
         says. Raises `BenchError` naming the folder when its samples cannot be cached, or
         for a `workers` outside 1 to `max_processes()`."""
-        from bench.core import sample_cache as sc
-
         check_process_count(workers)
         key, folder = self._cache_location()
         meta = _current_cache_meta(folder, key)
@@ -447,10 +430,8 @@ def _cache_key(identity: dict[str, object]) -> str:
     import hashlib
     import json
 
-    from bench.core import sample_cache
-
     digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode())
-    digest.update(f"format {sample_cache.FORMAT} code {_reading_code_digest()}".encode())
+    digest.update(f"format {sc.FORMAT} code {_reading_code_digest()}".encode())
     return digest.hexdigest()[:16]
 
 
@@ -459,10 +440,8 @@ def _reading_code_digest() -> str:
     """SHA-256 of the sources of `adapters` and `bench.core`, read once per process."""
     import hashlib
 
-    from bench.core import sample_cache
-
     digest = hashlib.sha256()
-    for package in (Path(__file__).parent, Path(sample_cache.__file__).parent):
+    for package in (Path(__file__).parent, Path(sc.__file__).parent):
         for source in sorted(package.rglob("*.py")):
             digest.update(source.read_bytes())
     return digest.hexdigest()

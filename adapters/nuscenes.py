@@ -97,6 +97,11 @@ class NuScenesAdapter(DatasetAdapter):
 
     name = "nuscenes"
     splits = ("mini_train", "mini_val", "train", "train_val", "val")
+    has_maps = True  # every sample names its log's map (the expansion JSON is read when needed)
+    submission_format = "nuscenes-json"
+    default_flavour = "paper"
+    embedded = True
+    open_options = frozenset({"version"})
 
     def __init__(
         self,

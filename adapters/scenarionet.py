@@ -214,6 +214,11 @@ class ScenarioNetAdapter(DatasetAdapter):
 
     name = "scenarionet"
     splits = ("all", *CHALLENGE_SPLITS, *SCENE_SPLITS)
+    has_maps = True  # every scenario pickle holds its map_features
+    submission_format = None
+    default_flavour = "paper"
+    embedded = False
+    open_options = frozenset({"prediction_scenes"})
 
     def __init__(
         self, dataroot: Path | str, split: str | None = None, prediction_scenes: Path | str | None = None
