@@ -95,7 +95,7 @@ DAMAGES = {
     "nan-in-futures": (_nan_futures, "future_xy does not match"),
     "missing-count": (_meta_edit(lambda m: m.pop("count")), "lacks key count"),
     "text-count": (_meta_edit(lambda m: m.update(count="100")), "count is a JSON string, expected a count"),
-    "garbage-maps": (_meta_edit(lambda m: m.update(maps=[[1, None]])), "maps is not a list of [kind, path, name] strings"),
+    "garbage-maps": (_meta_edit(lambda m: m.update(maps=[[1, None]])), "maps is not a list of [kind, path, name]"),
     "non-utf8-meta": (_non_utf8_meta, "unreadable meta.json"),
     "no-digests": (_meta_edit(lambda m: m.pop("digests")), "lacks key digests"),
 }
