@@ -5,12 +5,11 @@ is given. Every command, table, training run and test opens its data here."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, cast
 
+from bench.core.adapter import Adapter
 from bench.core.errors import MissingDataError
-from bench.core.registry import get_dataset
-
-EMBEDDED_DATASETS: Final = ("nuscenes", "argoverse1", "argoverse2")
+from bench.core.registry import DATASETS, get_dataset
 
 
 def open_dataset(
@@ -20,31 +19,28 @@ def open_dataset(
     *,
     version: str | None = None,
     prediction_scenes: str | Path | None = None,
-) -> Any:
+) -> Adapter:
     """An adapter for the registered dataset `name` on `split` (None: the adapter's default);
     with no dataroot, the embedded dataset (generated on first use under
     `$TRAJSET_BENCH_CACHE`). `version` applies to nuScenes only, `prediction_scenes` (the
     challenge's prediction_scenes.json) to ScenarioNet only; either elsewhere is refused."""
     cls = get_dataset(name)
     if dataroot is None:
-        if name not in EMBEDDED_DATASETS:
+        if not cls.embedded:
             raise MissingDataError(f"the embedded dataset has no {name} part; pass --dataroot", dataset=name)
         from adapters.synthetic.generate import ensure_embedded
 
         dataroot = ensure_embedded() / name
-    kwargs: dict[str, Any] = {}
-    if version is not None:
-        if name != "nuscenes":
-            raise MissingDataError("--version applies to nuscenes only", dataset=name)
-        kwargs["version"] = version
-    if prediction_scenes is not None:
-        if name != "scenarionet":
-            raise MissingDataError("--prediction-scenes applies to scenarionet only", dataset=name)
-        kwargs["prediction_scenes"] = prediction_scenes
-    return cls(dataroot, split, **kwargs)
+    given = {"version": version, "prediction_scenes": prediction_scenes}
+    kwargs: dict[str, Any] = {option: value for option, value in given.items() if value is not None}
+    for option in kwargs:
+        if option not in cls.open_options:
+            takers = [d for d in DATASETS if option in get_dataset(d).open_options]
+            raise MissingDataError(f"--{option.replace('_', '-')} applies to {', '.join(takers)} only", dataset=name)
+    return cast(Adapter, cls(dataroot, split, **kwargs))
 
 
-def data_id(adapter: Any, dataroot: str | Path | None) -> str:
+def data_id(adapter: Adapter, dataroot: str | Path | None) -> str:
     """12 hex digits naming the data a split's numbers were computed on: the dataset, split,
     protocol, whether it is the embedded dataset (with the generator's version) or real data,
     and the split's scene ids. Two machines with the same real files get the same id (the

@@ -197,8 +197,10 @@ def test_update_goldens_refuses_what_has_no_golden(argv, needle, cwd, stored, em
 
 
 def readme_commands() -> list[str]:
-    """Every command line of the README's bash blocks, continuations joined, comments dropped."""
-    text = (REPO / "README.md").read_text(encoding="utf-8")
+    """Every command line of the bash blocks of the README and the docs pages (where the
+    README's longer material lives), continuations joined, comments dropped."""
+    pages = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+    text = "\n".join(page.read_text(encoding="utf-8") for page in pages)
     lines = []
     for block in re.findall(r"```bash\n(.*?)```", text, flags=re.DOTALL):
         for line in block.replace("\\\n", " ").splitlines():

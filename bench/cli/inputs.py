@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 from bench.cli.options import (
     METRES,
@@ -20,6 +20,7 @@ from bench.cli.options import (
     open_adapter,
     print_mapping,
 )
+from bench.core.adapter import Adapter
 from bench.core.errors import BenchError
 from bench.core.outputs import (
     check_output_dir,
@@ -29,14 +30,14 @@ from bench.core.schema import Sample
 from bench.inputs.raster import RASTER_PRESETS
 
 
-def nth_sample(adapter: Any, index: int) -> Sample:
+def nth_sample(adapter: Adapter, index: int) -> Sample:
     """The `index`-th sample of the split in its deterministic order (streams up to it)."""
     if index < 0:
         raise BenchError(f"--index must be >= 0, got {index}")
     count = 0
     for count, sample in enumerate(adapter, start=1):
         if count - 1 == index:
-            return cast(Sample, sample)
+            return sample
     raise BenchError(
         f"--index {index} is out of range: split {adapter.split} has {count} samples", dataset=adapter.name
     )
@@ -210,7 +211,14 @@ def cmd_features_build(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: Any) -> None:
-    """Add `raster`, `sets build`, `sets info`, `features build` to the subcommands `sub`."""
+    """Add `raster`, `sets build`, `sets info` and `features build` to the subcommands `sub`."""
+    _add_raster_parser(sub)
+    _add_sets_parser(sub)
+    _add_features_parser(sub)
+
+
+def _add_raster_parser(sub: Any) -> None:
+    """`raster`: one sample's input raster as a PNG."""
     ras = sub.add_parser("raster", help="write one sample's bird's-eye-view input raster as a PNG")
     add_dataset_options(ras)
     ras.add_argument(
@@ -240,6 +248,9 @@ def add_parser(sub: Any) -> None:
     ras.add_argument("--no-agents", action="store_true", help="map layers only (the map-only pretraining input)")
     ras.set_defaults(func=cmd_raster)
 
+
+def _add_sets_parser(sub: Any) -> None:
+    """`sets build` and `sets info`."""
     sets = sub.add_parser("sets", help="build or inspect trajectory sets")
     sets_sub = sets.add_subparsers(dest="sets_command", required=True)
     build = sets_sub.add_parser("build", help="greedy epsilon-cover (or fixed-size anchors) of a split's futures")
@@ -286,6 +297,9 @@ def add_parser(sub: Any) -> None:
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(func=cmd_sets_info)
 
+
+def _add_features_parser(sub: Any) -> None:
+    """`features build`."""
     feats = sub.add_parser("features", help="cache model inputs (rasters, states, futures, off-road labels)")
     feats_sub = feats.add_subparsers(dest="features_command", required=True)
     fb = feats_sub.add_parser("build", help="render and label a split into a memory-mapped cache folder")

@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from bench.core.adapter import Adapter
 from bench.core.drivable import GT_COMPLIANCE_WARN_BELOW
 from bench.core.errors import BenchError
 from bench.core.outputs import (
@@ -194,7 +195,7 @@ def dataroots(args: argparse.Namespace) -> list[Path | None]:
     return roots
 
 
-def open_adapter(args: argparse.Namespace, split: str | None = None) -> Any:
+def open_adapter(args: argparse.Namespace, split: str | None = None) -> Adapter:
     """The adapter the dataset options name (`split` overrides --split)."""
     from bench.datasets import open_dataset
 

@@ -29,6 +29,7 @@ from typing import Any, Final, Literal
 
 import numpy as np
 
+from bench.core.adapter import DrivableSource
 from bench.core.drivable import OffroadRule, fill_unobserved, offroad_modes
 from bench.core.errors import DataFormatError, MissingDataError, MissingMapError, NonFiniteError
 from bench.core.metrics import (
@@ -60,7 +61,7 @@ def offroad_rule(flavour: str) -> OffroadRule:
 
 
 def offroad_matrix(
-    adapter: Any,
+    adapter: DrivableSource,
     map_refs: Sequence[MapRef | None],
     keys: Sequence[str],
     trajectories: NDArrayAny,
@@ -271,7 +272,7 @@ class Scorer:
         flavour: str = "paper",
         ks: Sequence[int] = DEFAULT_KS,
         dac: DacMode = "auto",
-        drivable: Any = None,
+        drivable: DrivableSource | None = None,
         by_rank: bool = False,
         mean_distance_ks: Sequence[int] = (),
     ) -> None:
@@ -335,10 +336,11 @@ class Scorer:
             first_has_map = dac_inputs is not None and bool(dac_inputs.map_refs) and dac_inputs.map_refs[0] is not None
             self._with_dac = self.dac_mode == "on" or (self.dac_mode == "auto" and first_has_map)
         if self._with_dac:
-            if dac_inputs is None:
-                raise ValueError("DAC is on: every batch needs its dac_inputs")
+            if dac_inputs is None or self.drivable is None:
+                raise ValueError("DAC is on: every batch needs its dac_inputs, and the scorer the split's maps")
+            drivable = self.drivable
             offroad = offroad_matrix(
-                self.drivable, dac_inputs.map_refs, dac_inputs.keys, dac_inputs.trajectories, flavour=self.flavour
+                drivable, dac_inputs.map_refs, dac_inputs.keys, dac_inputs.trajectories, flavour=self.flavour
             )
             _append(
                 self._dac,
@@ -354,7 +356,7 @@ class Scorer:
                 observed = np.ones(np.shape(ground_truth)[:2], bool) if gt_valid is None else gt_valid
                 filled = fill_unobserved(np.asarray(dac_inputs.ground_truth, dtype=np.float64), observed)
                 gt_off = offroad_matrix(
-                    self.drivable, dac_inputs.map_refs, dac_inputs.keys, filled[:, None], flavour=self.flavour
+                    drivable, dac_inputs.map_refs, dac_inputs.keys, filled[:, None], flavour=self.flavour
                 )[:, 0]
                 gt_onroad["gt_drivable_compliance"] = (~gt_off).astype(np.float64)
             _append(self._gt_onroad, gt_onroad, "ground truth in the global frame", first)

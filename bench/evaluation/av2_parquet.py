@@ -30,6 +30,7 @@ from adapters.argoverse2_submission import (
     read_av2_submission,
     write_av2_submission,
 )
+from bench.core.adapter import Adapter
 from bench.core.errors import OutputError, SubmissionError
 from bench.core.method import PredictionBatch
 from bench.core.protocols import ARGOVERSE2
@@ -43,13 +44,13 @@ AV2_KS: Final = (1, 6)  # the leaderboard's K = 1 and K = 6
 DATASET: Final = "argoverse2"
 
 
-def is_av2_scenario_split(adapter: Any) -> bool:
+def is_av2_scenario_split(adapter: Adapter) -> bool:
     """Whether `adapter` is an Argoverse 2 motion-forecasting split (one focal-track sample per
     scenario, 60 future steps), the only kind an AV2 challenge submission can be matched to."""
-    return bool(adapter.name == DATASET and adapter.protocol.name == ARGOVERSE2.name)
+    return adapter.submission_format == "av2-parquet" and adapter.protocol.name == ARGOVERSE2.name
 
 
-def _require_scenario_split(adapter: Any, path: Path) -> None:
+def _require_scenario_split(adapter: Adapter, path: Path) -> None:
     if not is_av2_scenario_split(adapter):
         raise SubmissionError(
             f"an AV2 challenge submission scores Argoverse 2 motion-forecasting scenarios; split {adapter.split} "
@@ -60,7 +61,7 @@ def _require_scenario_split(adapter: Any, path: Path) -> None:
 
 
 def evaluate_av2_submission(
-    adapter: Any,
+    adapter: Adapter,
     path: Path,
     *,
     flavour: str = AV2_FLAVOUR,
@@ -152,7 +153,7 @@ class Av2SubmissionWriter:
     same on it as on the method's own output.
     """
 
-    def __init__(self, adapter: Any, path: Path) -> None:
+    def __init__(self, adapter: Adapter, path: Path) -> None:
         _require_scenario_split(adapter, Path(path))
         check_submission_output(Path(path), flag="the writer")  # before the predictions are made
         self.path = Path(path)

@@ -13,6 +13,8 @@ from typing import Any, cast
 
 import numpy as np
 
+from bench.core.adapter import Adapter
+from bench.core.drivable import DrivableRaster
 from bench.core.errors import (
     BenchError,
     DataFormatError,
@@ -22,7 +24,7 @@ from bench.core.errors import (
 from bench.core.method import Method, PredictionBatch
 from bench.core.metrics import DEFAULT_KS
 from bench.core.registry import get_method
-from bench.core.schema import Sample
+from bench.core.schema import MapRef, Sample
 from bench.core.scoring import DacInputs, DacMode, EvalResult, Scorer, check_method_output
 from bench.core.typing import NDArrayBool, NDArrayFloat
 from bench.core.validate import MAX_ABS_COORD_M, describe_value, first_bad_index
@@ -60,7 +62,7 @@ class SplitRasters:
     cached map load) cost 30 us each, 1.2 s of a 40,000-sample eval. Bounded, as the
     adapters' own caches, because a split of Argoverse 2 scenarios has a map per sample."""
 
-    def __init__(self, adapter: Any, keep: int = 4) -> None:
+    def __init__(self, adapter: Adapter, keep: int = 4) -> None:
         """Serve `adapter`'s rasters, holding the last `keep` of them."""
         self.adapter = adapter
         self.name = adapter.name
@@ -68,7 +70,7 @@ class SplitRasters:
         self.keep = keep
         self._rasters: dict[Any, Any] = {}
 
-    def drivable_raster(self, ref: Any) -> Any:
+    def drivable_raster(self, ref: MapRef) -> DrivableRaster:
         """`adapter.drivable_raster(ref)`, from the last few maps asked for when it is one of them."""
         raster = self._rasters.get(ref)
         if raster is None:
@@ -78,13 +80,13 @@ class SplitRasters:
         return raster
 
 
-def _read_notes(adapter: Any) -> dict[str, Any]:
+def _read_notes(adapter: Adapter) -> dict[str, Any]:
     """What the adapter noted while reading: neighbour frames it treated as missing because
     their coordinates were bad (docs/reliability.md)."""
     return {"bad_neighbour_frames": int(getattr(adapter, "bad_neighbour_frames", 0))}
 
 
-def ground_truth(adapter: Any, batch: Sequence[Sample]) -> tuple[NDArrayFloat, NDArrayBool]:
+def ground_truth(adapter: Adapter, batch: Sequence[Sample]) -> tuple[NDArrayFloat, NDArrayBool]:
     """(B, T, 2) global-frame future positions and (B, T) their validity, checked: every
     sample needs an observed future frame, and observed frames must be finite and within
     `MAX_ABS_COORD_M` (the adapters check this where they read; this names the sample when
@@ -110,7 +112,7 @@ def ground_truth(adapter: Any, batch: Sequence[Sample]) -> tuple[NDArrayFloat, N
 
 def score_submitted_batch(
     scorer: Scorer,
-    adapter: Any,
+    adapter: Adapter,
     batch: Sequence[Sample],
     trajectories: NDArrayFloat,
     probabilities: NDArrayFloat,
@@ -133,7 +135,7 @@ def score_submitted_batch(
     )
 
 
-def make_method(adapter: Any, method_name: str, *, seed: int = 0, options: dict[str, Any] | None = None) -> Method:
+def make_method(adapter: Adapter, method_name: str, *, seed: int = 0, options: dict[str, Any] | None = None) -> Method:
     """The registered method `method_name` for `adapter`'s protocol; a method that draws
     rasters (`needs_maps`, a trained run) gets the adapter's map loader."""
     cls = get_method(method_name)
@@ -165,7 +167,7 @@ def _exception_line(exc: BaseException) -> str:
 
 
 def predict_named(
-    method: Method, method_name: str, batch: Sequence[Sample], first_index: int, adapter: Any
+    method: Method, method_name: str, batch: Sequence[Sample], first_index: int, adapter: Adapter
 ) -> PredictionBatch:
     """`method.predict(batch)`; an exception the method raises becomes one `MethodError`
     naming the method and the sample: its index in the split's order and its key. The
@@ -199,7 +201,7 @@ def predict_named(
 
 
 def evaluate_method(
-    adapter: Any,
+    adapter: Adapter,
     method_name: str,
     *,
     flavour: str = "paper",
@@ -258,7 +260,7 @@ def evaluate_method(
     )
 
 
-def provenance(adapter: Any, seed: int, start: float) -> dict[str, Any]:
+def provenance(adapter: Adapter, seed: int, start: float) -> dict[str, Any]:
     """A harness result's details: the protocol, the seed, the wall time (seconds) since
     `start`, and what the adapter noted while reading."""
     return {

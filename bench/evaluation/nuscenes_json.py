@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.core.adapter import TokenAdapter
 from bench.core.errors import MissingDataError, SubmissionError
 from bench.core.metrics import DEFAULT_KS
 from bench.core.scoring import DacMode, EvalResult, Scorer, point_name
@@ -178,7 +179,7 @@ def load_submission(path: Path, future_steps: int) -> dict[str, tuple[NDArrayAny
 
 
 def evaluate_nuscenes_submission(
-    adapter: Any,
+    adapter: TokenAdapter,
     path: Path,
     *,
     flavour: str = "paper",

@@ -7,11 +7,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from bench.core.adapter import Adapter
+from bench.core.adapter import Adapter, TokenAdapter
 from bench.core.errors import SubmissionError
 from bench.core.metrics import DEFAULT_KS
 from bench.core.scoring import DacMode, EvalResult
-from bench.evaluation.av2_parquet import AV2_FLAVOUR, AV2_KS, evaluate_av2_submission
+from bench.evaluation.av2_parquet import AV2_KS, evaluate_av2_submission
 from bench.evaluation.nuscenes_json import evaluate_nuscenes_submission
 
 
@@ -26,10 +26,10 @@ def evaluate_submission(
     workers: int = 1,
 ) -> EvalResult:
     """Score a submission against the ground truth of `adapter`'s split, read by `workers`
-    processes: an AV2 challenge parquet or a folder of them (by default the `av2` flavour at
-    k = 1, 6, the leaderboard's) where the adapter's format is `av2-parquet`, a
-    nuScenes-format JSON (by default the `paper` flavour at `DEFAULT_KS`) where it is
-    `nuscenes-json`.
+    processes: an AV2 challenge parquet or a folder of them (at k = 1, 6, the leaderboard's)
+    where the adapter's format is `av2-parquet`, a nuScenes-format JSON (at `DEFAULT_KS`)
+    where it is `nuscenes-json`; under `flavour`, by default the dataset's own
+    (`Adapter.default_flavour`: `av2` for Argoverse 2, `paper` elsewhere).
 
     Raises:
         SubmissionError: the dataset has no submission format, or the file is defective.
@@ -38,17 +38,17 @@ def evaluate_submission(
         return evaluate_av2_submission(
             adapter,
             path,
-            flavour=flavour or AV2_FLAVOUR,
+            flavour=flavour or adapter.default_flavour,
             ks=AV2_KS if ks is None else ks,
             progress=progress,
             dac=dac,
             workers=workers,
         )
-    if adapter.submission_format == "nuscenes-json":
+    if adapter.submission_format == "nuscenes-json" and isinstance(adapter, TokenAdapter):
         return evaluate_nuscenes_submission(
             adapter,
             path,
-            flavour=flavour or "paper",
+            flavour=flavour or adapter.default_flavour,
             ks=DEFAULT_KS if ks is None else ks,
             progress=progress,
             dac=dac,

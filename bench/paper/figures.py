@@ -43,7 +43,7 @@ from bench.paper.specs import (
     Variant,
     seed_stats,
 )
-from bench.paper.tables import read_csv, row_config
+from bench.paper.tables import read_csv, row_config, starts_with_header
 
 if TYPE_CHECKING:
     from bench.core.typing import NDArrayAny
@@ -185,6 +185,13 @@ class FigureResult:
     draw: Callable[[Path], Path] = field(compare=False)
 
 
+def _measured(
+    spec: FigureSpec, seeds: Sequence[int], store: Path | None, progress: bool, data: FigureData
+) -> list[list[Measurement]]:
+    """The spec's measurements on `data`, grouped by (variant, grid point) over seeds."""
+    return _groups(measure(spec, seeds, store=store, progress=progress, dataroot=data.dataroot))
+
+
 def _identity(spec: FigureSpec, label: str) -> dict[str, Any]:
     return {"figure": spec.name, "latex_label": spec.latex_label, "label": label}
 
@@ -201,7 +208,7 @@ def build_grid(
 
     fields = [f for f, _ in spec.grid]
     rows = []
-    for group in _groups(measure(spec, seeds, store=store, progress=progress, dataroot=data.dataroot)):
+    for group in _measured(spec, seeds, store, progress, data):
         first = group[0]
         record: dict[str, Any] = {
             **_identity(spec, first.variant.label),
@@ -254,7 +261,7 @@ def build_dac_by_rank(
 
     fields = [f for f, _ in spec.grid]
     rows = []
-    for group in _groups(measure(spec, seeds, store=store, progress=progress, dataroot=data.dataroot)):
+    for group in _measured(spec, seeds, store, progress, data):
         first = group[0]
         by_rank = [list(m.metrics["DAC_by_rank"]) for m in group]
         if min(len(r) for r in by_rank) < spec.ranks:
@@ -574,12 +581,7 @@ def figure_paths(spec: FigureSpec, out_dir: Path) -> tuple[Path, Path]:
 
 
 def _is_figure_csv(path: Path) -> bool:
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            header = next(csv.reader(fh), [])
-    except (OSError, UnicodeDecodeError, csv.Error):
-        return False
-    return tuple(header[: len(FIGURE_COLUMNS)]) == FIGURE_COLUMNS
+    return starts_with_header(path, FIGURE_COLUMNS)
 
 
 def check_png_output(path: Path, *, dataroots: Sequence[Path | str | None] = ()) -> None:

@@ -40,7 +40,9 @@ from bench.core.errors import BenchError, DataFormatError, MissingDataError
 
 # The manifest lives in the `results` package beside the nightly goldens (package data), found
 # from this file so that a bare checkout (the workflow's fetch step) needs nothing installed.
-MANIFEST: Final = Path(__file__).resolve().parents[2] / "results" / "nightly" / "subsets.sha256.json"  # bench/paper/ -> the checkout
+MANIFEST: Final = (
+    Path(__file__).resolve().parents[2] / "results" / "nightly" / "subsets.sha256.json"
+)  # bench/paper/ -> the checkout
 MANIFEST_FORMAT: Final = 1
 EXIT_MISMATCH: Final = 1  # verify: a file differs or is missing; fetch: some file could not be placed
 CHUNK_BYTES: Final = 1 << 20

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
+from bench.core.adapter import Adapter
 from bench.core.atomic import write_text_atomic
 from bench.core.errors import BenchError, DataFormatError, MissingDataError, OutputError, UnknownNameError
 from bench.core.outputs import check_not_dataroot, check_output_file, read_marker
@@ -194,7 +195,7 @@ def build_table(
 
 
 def base_record(
-    spec: TableSpec, row: Row, adapter: Any, root: str | Path | None, seeds: Sequence[int], identity: str
+    spec: TableSpec, row: Row, adapter: Adapter, root: str | Path | None, seeds: Sequence[int], identity: str
 ) -> dict[str, Any]:
     """A row's identity and provenance before its metrics: which table, row and split, on
     which data (`data_id`: `bench.datasets.data_id`), at which seeds, by which code."""
@@ -241,7 +242,7 @@ def seed_means(spec: TableSpec, per_seed: Sequence[dict[str, Any]]) -> dict[str,
 
 
 def learned_config(
-    row: Row, adapter: Any, profile: Profile, seed: int, overrides: Sequence[tuple[str, Any]] = ()
+    row: Row, adapter: Adapter, profile: Profile, seed: int, overrides: Sequence[tuple[str, Any]] = ()
 ) -> TrainConfig:
     """The training config of a learned row's run on a block: the row's config for the
     block's dataset, validated on the block's split."""
@@ -251,7 +252,7 @@ def learned_config(
 def _learned_metrics(
     spec: TableSpec,
     row: Row,
-    adapter: Any,
+    adapter: Adapter,
     root: str | None,
     profile: Profile,
     seed: int,
@@ -291,14 +292,20 @@ def write_atomic(path: Path, text: str) -> None:
     write_text_atomic(path, text)
 
 
-def _is_table_csv(path: Path) -> bool:
-    """Whether `path` starts with the header every table CSV of the suite has."""
+def starts_with_header(path: Path, columns: Sequence[str]) -> bool:
+    """Whether the CSV at `path` starts with the header `columns` (how the suite knows a CSV
+    of its own before replacing it); False for a file that cannot be read as a CSV."""
     try:
         with path.open(newline="", encoding="utf-8") as fh:
             header = next(csv.reader(fh), [])
     except (OSError, UnicodeDecodeError, csv.Error):
         return False
-    return tuple(header[: len(COLUMNS)]) == COLUMNS
+    return tuple(header[: len(columns)]) == tuple(columns)
+
+
+def _is_table_csv(path: Path) -> bool:
+    """Whether `path` starts with the header every table CSV of the suite has."""
+    return starts_with_header(path, COLUMNS)
 
 
 def check_table_output(path: Path, *, dataroots: Sequence[Path | str | None] = ()) -> None:

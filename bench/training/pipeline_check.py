@@ -27,6 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from bench.core.adapter import Adapter
 from bench.core.errors import BenchError
 
 KIB = 1024
@@ -131,7 +132,7 @@ def run_pipeline(
     return out
 
 
-def streamed_dataset(config: Any, adapter: Any, trajectory_set: Any) -> Any:
+def streamed_dataset(config: Any, adapter: Adapter, trajectory_set: Any) -> Any:
     """The train dataset a run of `config` on `adapter`'s split iterates (`training_datasets`)."""
     from bench.core.registry import get_learned
     from bench.training.prepare import RunPlan, training_datasets

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.core.adapter import Adapter
 from bench.core.errors import BenchError, DataFormatError, MissingDataError
 from bench.core.jsonio import read_json_object
 from bench.core.outputs import check_output_dir
@@ -61,7 +62,7 @@ def _splits(config: TrainConfig, dataroot: str | Path | None) -> tuple[Any, Any]
     return train, val
 
 
-def _require_first_sample(adapter: Any) -> Any:
+def _require_first_sample(adapter: Adapter) -> Any:
     """The split's first sample; a split without samples is refused naming it."""
     first = next(iter(adapter), None)
     if first is None:
@@ -236,7 +237,7 @@ def prepare_run(config: TrainConfig, run_dir: Path, plan: RunPlan, ddp: Distribu
 
 
 def cache_features(
-    config: TrainConfig, folder: Path, adapter: Any, trajectory_set: TrajectorySet | None, variant: str = ""
+    config: TrainConfig, folder: Path, adapter: Adapter, trajectory_set: TrajectorySet | None, variant: str = ""
 ) -> None:
     """Render the split of `adapter` into the feature cache `folder` as the run of `config`
     reads it: its raster preset (agents drawn but for the `_maponly` variant), off-road
