@@ -18,9 +18,6 @@ import pytest
 import adapters.argoverse1 as av1
 from adapters.argoverse1_batch import BOUNDARY_ID, HEADER, read_batch
 from bench.core.errors import BenchError
-from tests.conftest import SHARED_DATA
-
-SAMPLE_ROOT = SHARED_DATA / "argoverse1" / "forecasting_sample"
 
 
 def _assert_same(a, b) -> None:
@@ -81,10 +78,9 @@ def test_a_batch_gives_the_samples_of_each_file_read_alone_on_the_embedded_files
     assert all(isinstance(a, list) for a in alone)
 
 
-def test_a_batch_gives_the_samples_of_each_file_read_alone_on_the_real_sample():
-    if not SAMPLE_ROOT.is_dir():
-        pytest.skip(f"real data not available at {SAMPLE_ROOT}")
-    alone = _assert_batched_is_alone(SAMPLE_ROOT, None)
+@pytest.mark.realdata
+def test_a_batch_gives_the_samples_of_each_file_read_alone_on_the_real_sample(shared_sample):
+    alone = _assert_batched_is_alone(shared_sample("argoverse1", "forecasting_sample"), None)
     assert len(alone) == 5 and all(isinstance(a, list) for a in alone)
 
 

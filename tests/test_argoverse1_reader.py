@@ -12,9 +12,12 @@ import numpy as np
 import pytest
 
 import adapters.argoverse1 as av1
-from tests.conftest import SHARED_DATA
 
-SAMPLE_ROOT = SHARED_DATA / "argoverse1" / "forecasting_sample"
+
+@pytest.fixture
+def sample_root(shared_sample) -> Path:
+    """The official Argoverse 1.1 forecasting sample (five sequences) in the shared data."""
+    return shared_sample("argoverse1", "forecasting_sample")
 
 
 def _samples(adapter, *, fast: bool, monkeypatch) -> list:
@@ -46,10 +49,9 @@ def test_both_paths_give_the_same_samples_on_the_embedded_files(split, embedded_
         _assert_same(a, b)
 
 
-def test_both_paths_give_the_same_samples_on_the_real_sample(monkeypatch):
-    if not SAMPLE_ROOT.is_dir():
-        pytest.skip(f"real data not available at {SAMPLE_ROOT}")
-    adapter = av1.Argoverse1Adapter(SAMPLE_ROOT)
+@pytest.mark.realdata
+def test_both_paths_give_the_same_samples_on_the_real_sample(sample_root, monkeypatch):
+    adapter = av1.Argoverse1Adapter(sample_root)
     fast, slow = (
         _samples(adapter, fast=True, monkeypatch=monkeypatch),
         _samples(adapter, fast=False, monkeypatch=monkeypatch),
@@ -59,10 +61,9 @@ def test_both_paths_give_the_same_samples_on_the_real_sample(monkeypatch):
         _assert_same(a, b)
 
 
-def test_coordinates_are_the_correctly_rounded_doubles_of_the_file():
-    if not SAMPLE_ROOT.is_dir():
-        pytest.skip(f"real data not available at {SAMPLE_ROOT}")
-    for path in sorted((SAMPLE_ROOT / "data").glob("*.csv")):
+@pytest.mark.realdata
+def test_coordinates_are_the_correctly_rounded_doubles_of_the_file(sample_root):
+    for path in sorted((sample_root / "data").glob("*.csv")):
         lines = path.read_text().splitlines()[1:]
         exact = np.array([[float(v) for v in line.split(",")[3:5]] for line in lines])
         for seq in (av1._read_with_pyarrow(path), None):
@@ -148,10 +149,9 @@ def test_the_samples_are_the_issue_time_readers_on_every_embedded_file(split, em
     assert n == len(av1.Argoverse1Adapter(root, split).scene_ids())
 
 
-def test_the_samples_are_the_issue_time_readers_on_the_real_sample():
-    if not SAMPLE_ROOT.is_dir():
-        pytest.skip(f"real data not available at {SAMPLE_ROOT}")
-    assert sum(_assert_same(a, b) is None for a, b in _pairs(SAMPLE_ROOT, None, "round_trip")) == 5
+@pytest.mark.realdata
+def test_the_samples_are_the_issue_time_readers_on_the_real_sample(sample_root):
+    assert sum(_assert_same(a, b) is None for a, b in _pairs(sample_root, None, "round_trip")) == 5
 
 
 def _assert_within_parsing_error(a, b) -> None:
@@ -172,15 +172,25 @@ def _assert_within_parsing_error(a, b) -> None:
             assert x == y, f.name
 
 
-def test_the_issue_time_reader_as_it_was_differs_only_by_its_float_parsing(embedded_root):
-    pairs = list(_pairs(embedded_root / "argoverse1", "val", None, every=10))
-    if SAMPLE_ROOT.is_dir():
-        pairs += list(_pairs(SAMPLE_ROOT, None, None))
+def _changed_by_float_parsing(pairs) -> int:
+    """How many (ours, issue-time reader) pairs differ in their history, each checked to differ
+    by its float parsing only."""
     changed = 0
     for a, b in pairs:
         _assert_within_parsing_error(a, b)
         changed += not np.array_equal(a.history_xy, b.history_xy)
-    assert changed > 0  # pandas' default parser does round some decimals differently
+    return changed
+
+
+def test_the_issue_time_reader_as_it_was_differs_only_by_its_float_parsing(embedded_root):
+    pairs = list(_pairs(embedded_root / "argoverse1", "val", None, every=10))
+    assert _changed_by_float_parsing(pairs) > 0  # pandas' default parser does round some decimals differently
+
+
+@pytest.mark.realdata
+def test_the_issue_time_reader_as_it_was_differs_only_by_its_float_parsing_on_the_real_sample(sample_root):
+    pairs = list(_pairs(sample_root, None, None))
+    assert len(pairs) == 5 and _changed_by_float_parsing(pairs) > 0
 
 
 @pytest.mark.parametrize("spelling", ["None", "<NA>", "NA", ""])

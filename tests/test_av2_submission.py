@@ -144,10 +144,9 @@ def test_writer_keeps_the_six_most_probable_modes(adapter, tmp_path):
     assert {len(t.probabilities) for tracks in loaded.values() for t in tracks.values()} == {6}
 
 
-def test_real_av2_scenario_round_trip(shared_data, tmp_path):
-    root = shared_data / "av2" / "motion_forecasting"
-    if not root.is_dir():
-        pytest.skip(f"no real AV2 scenario at {root}")
+@pytest.mark.realdata
+def test_real_av2_scenario_round_trip(shared_sample, tmp_path):
+    root = shared_sample("av2", "motion_forecasting")
     real = open_dataset("argoverse2", root)
     path = tmp_path / "real.parquet"
     writer = Av2SubmissionWriter(real, path)
@@ -158,10 +157,9 @@ def test_real_av2_scenario_round_trip(shared_data, tmp_path):
     assert scored.samples == 1 and scored.metrics["minFDE_6"] > 0
 
 
-def test_sensor_log_split_is_refused(shared_data, cv_parquet, cli):
-    logs = shared_data / "av2" / "sensor_logs"
-    if not logs.is_dir():
-        pytest.skip(f"no AV2 sensor logs at {logs}")
+@pytest.mark.realdata
+def test_sensor_log_split_is_refused(shared_sample, cv_parquet, cli):
+    logs = shared_sample("av2", "sensor_logs")
     result = cli([*EVAL_AV2, "--dataroot", logs, "--split", "sample", "--submission", cv_parquet[0]])
     assert_user_error(result, str(cv_parquet[0]), "scores Argoverse 2 motion-forecasting scenarios")
 

@@ -99,8 +99,6 @@ def test_a_submission_is_scored_and_ranked_beside_the_method_it_came_from(embedd
 def soft_cover_config(tmp_path, monkeypatch):
     from bench.core import registry
 
-    torch = pytest.importorskip("torch")
-    assert torch
     monkeypatch.setitem(registry.LEARNED, "soft_cover", "examples.soft_cover:SoftCoverHead")
     path = tmp_path / "soft.json"
     config = {"method": "soft_cover", "name": "soft-test", "raster": "tiny", "hidden": 64, "epochs": 1}
@@ -198,7 +196,6 @@ def test_register_checks_what_it_adds(monkeypatch):
 
 
 def test_an_av2_parquet_is_scored_under_the_tables_protocol(embedded_root, tmp_path, capsys):
-    pytest.importorskip("av2")
     parquet = tmp_path / "cv.parquet"
     assert main(["eval", "--dataset", "argoverse2", "--method", "cv", "--write-submission", str(parquet)]) == 0
     capsys.readouterr()

@@ -22,7 +22,7 @@ from bench import leaderboards, tables
 from bench.cli import main
 from bench.figures import SETS, compare_figure, read_figure_csv
 from bench.tables import RESULTS_DIR, read_csv
-from tests.conftest import REPO, SHARED_DATA
+from tests.conftest import REPO
 
 
 def _tree_hash(folder: Path) -> dict[str, str]:
@@ -235,8 +235,6 @@ def _runnable(line: str, slow: bool) -> list[str] | None:
     """The CLI argv of a README line that this test runs, or None."""
     if UNAVAILABLE.search(line) or not line.startswith("trajset-bench "):
         return None
-    if "../shared/" in line and not SHARED_DATA.is_dir():
-        return None
     trains = bool(TRAINS.search(line))
     if trains and not slow:
         return None
@@ -250,8 +248,8 @@ def _runnable(line: str, slow: bool) -> list[str] | None:
 
 @pytest.fixture
 def checkout(tmp_path, monkeypatch, embedded_root):
-    """The working tree's files (tracked and new, not ignored) as a fresh git checkout, with
-    `../shared` beside it as beside the real one; the CLI takes its `results/` for the stored one."""
+    """The working tree's files (tracked and new, not ignored) as a fresh git checkout; the CLI
+    takes its `results/` for the stored one."""
     try:
         listed = subprocess.run(
             ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
@@ -267,9 +265,6 @@ def checkout(tmp_path, monkeypatch, embedded_root):
         if source.is_file():
             (root / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(source, root / name)
-    if SHARED_DATA.is_dir():
-        (tmp_path / "shared").mkdir()
-        (tmp_path / "shared" / "data").symlink_to(SHARED_DATA)
     git = ["git", "-c", "user.name=t", "-c", "user.email=t@example.invalid", "-c", "commit.gpgsign=false"]
     for args in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "checkout"]):
         subprocess.run([*git, *args], cwd=root, check=True, capture_output=True)
@@ -286,14 +281,13 @@ def _status(root: Path) -> str:
     ).stdout
 
 
-def test_readme_commands_leave_the_checkout_clean(checkout, tmp_path, capsys):
-    """Each runnable README command, in order, in the checkout: exit 0 and `git status
-    --porcelain` empty after it (TRAJSET_SLOW=1 adds the ones that train)."""
-    slow = os.environ.get("TRAJSET_SLOW") == "1"
+def _run_readme_commands(checkout: Path, tmp_path: Path, capsys, *, slow: bool, real: bool) -> list[str]:
+    """Run each runnable README command that reads `../shared/` (`real`) or none that does, in
+    order, in the checkout: exit 0 and `git status --porcelain` empty after it. Returns them."""
     ran = []
     for line in readme_commands():
         argv = _runnable(line, slow)
-        if argv is None:
+        if argv is None or ("../shared/" in line) != real:
             continue
         argv = [a.replace("/tmp/", f"{tmp_path}/") if a.startswith("/tmp/") else a for a in argv]
         code = main(argv)
@@ -302,6 +296,24 @@ def test_readme_commands_leave_the_checkout_clean(checkout, tmp_path, capsys):
         status = _status(checkout)
         assert not status, f"{line} changed the checkout:\n{status}"
         ran.append(line)
+    return ran
+
+
+def test_readme_commands_leave_the_checkout_clean(checkout, tmp_path, capsys):
+    """Each runnable README command on no real data, in order, in the checkout: exit 0 and `git
+    status --porcelain` empty after it (TRAJSET_SLOW=1 adds the ones that train)."""
+    slow = os.environ.get("TRAJSET_SLOW") == "1"
+    ran = _run_readme_commands(checkout, tmp_path, capsys, slow=slow, real=False)
     assert any("--write-submission" in line for line in ran) and any("table --list" in line for line in ran)
     assert not slow or any(line.startswith("trajset-bench train") for line in ran)
     assert (checkout / "trajset-out").is_dir()
+
+
+@pytest.mark.realdata
+def test_readme_commands_on_the_shared_data_leave_the_checkout_clean(checkout, shared_data, tmp_path, capsys):
+    """The same for the README commands that read `../shared/data`, found beside the checkout
+    as beside the real one."""
+    (tmp_path / "shared").mkdir()
+    (tmp_path / "shared" / "data").symlink_to(shared_data)
+    ran = _run_readme_commands(checkout, tmp_path, capsys, slow=os.environ.get("TRAJSET_SLOW") == "1", real=True)
+    assert ran, "no runnable README command reads ../shared/data any more: this test checks none"

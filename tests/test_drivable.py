@@ -93,6 +93,7 @@ def test_offroad_rules_agree_with_nuscenes_devkit(embedded_root):
     assert (ours_a == ref_a).mean() >= 0.99
 
 
+@pytest.mark.realdata
 def test_eval_reports_dac_and_refuses_without_map(embedded_root, shared_data, capsys):
     from bench.cli import main
 

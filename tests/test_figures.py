@@ -193,6 +193,7 @@ def test_sets_figure_matches_golden(embedded_root, tmp_path):
     assert not problems, "\n".join(problems[:20])
 
 
+@pytest.mark.realdata
 def test_sets_figure_on_the_av2_sensor_logs(shared_data, tmp_path, capsys):
     """The done-when of issue 18 section 4: the sets of the real AV2 sensor logs (split
     `sample`, AV1-style windows), each a cover of every future at its epsilon, with the data id."""
@@ -217,6 +218,7 @@ def test_sets_figure_on_the_av2_sensor_logs(shared_data, tmp_path, capsys):
     assert f"wrote {tmp_path / 'fig_sets.csv'}" in capsys.readouterr().err
 
 
+@pytest.mark.realdata
 @pytest.mark.parametrize("name", ["pretrain", "dac", "qualitative"])
 def test_learned_figures_refuse_data_without_a_train_split(name, shared_data, tmp_path, capsys):
     root = shared_data / "av2" / "sensor_logs"
@@ -227,6 +229,7 @@ def test_learned_figures_refuse_data_without_a_train_split(name, shared_data, tm
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.realdata
 def test_a_split_the_data_lacks_is_named_on_one_line(shared_data, tmp_path, capsys):
     root = shared_data / "av2" / "sensor_logs"
     assert main(["table", "sets", "--dataroot", f"argoverse2={root}", "--out", str(tmp_path)]) == 2

@@ -57,6 +57,7 @@ def test_a_corner_cut_between_on_road_points_is_off_road():
     assert (~offroad_modes(shallow[None], raster)).tolist() == [True]
 
 
+@pytest.mark.realdata
 def test_mask_lookup_agrees_with_exact_polygons_on_real_av2(shared_data):
     from bench.datasets import open_dataset
 

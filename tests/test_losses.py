@@ -5,11 +5,9 @@ from __future__ import annotations
 import random
 
 import numpy as np
-import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from methods.losses import (  # noqa: E402
+from methods.losses import (
     avoid_nearby_weights,
     closest_index,
     covernet_ce,

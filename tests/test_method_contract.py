@@ -9,6 +9,7 @@ from itertools import islice
 
 import numpy as np
 import pytest
+import torch
 
 from bench.core.registry import LEARNED, METHODS, get_learned, get_method
 
@@ -29,7 +30,6 @@ def options(embedded_root, tmp_path_factory):
     def make(name):
         if name != "run":
             return {}
-        pytest.importorskip("torch")
         from bench.runs import ensure_run
         from bench.train_config import make_config
 
@@ -61,7 +61,6 @@ def test_method_contract(name, options):
 
 @pytest.fixture(scope="module")
 def feature_batch(embedded_root, tmp_path_factory):
-    torch = pytest.importorskip("torch")
     from bench.datasets import open_dataset
     from bench.inputs.feature_cache import build_feature_cache
     from bench.inputs.raster import Rasterizer, get_raster_config

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import pytest
 
-pytest.importorskip("torch")
-
 
 @pytest.fixture
 def registered(monkeypatch):

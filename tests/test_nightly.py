@@ -20,6 +20,7 @@ def test_absent_data_is_skipped_not_failed(tmp_path, capsys, monkeypatch):
     assert err.count("skipped, no data at") == len(SUBSETS) and "0 of 4 real subsets computed" in err
 
 
+@pytest.mark.realdata
 def test_real_subsets_match_their_goldens(shared_data, tmp_path, embedded_root):
     # the learned rows train for minutes: the nightly run itself checks them (tox -e nightly)
     assert main(["--data", str(shared_data), "--out", str(tmp_path / "out"), "--no-learned"]) == 0
@@ -29,6 +30,7 @@ def test_real_subsets_match_their_goldens(shared_data, tmp_path, embedded_root):
             assert (tmp_path / "out" / subset.name / f"{spec.name}.png").is_file()
 
 
+@pytest.mark.realdata
 def test_a_tolerance_break_fails(shared_data, tmp_path, capsys, embedded_root):
     goldens = tmp_path / "goldens"
     shutil.copytree(GOLDEN_DIR, goldens)
@@ -68,6 +70,7 @@ def _changed_sensor_logs(shared_data, tmp_path):
     return data, changed
 
 
+@pytest.mark.realdata
 def test_an_unverified_subset_fails_in_ci(shared_data, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("CI", "true")
     data, changed = _changed_sensor_logs(shared_data, tmp_path)
@@ -77,6 +80,7 @@ def test_an_unverified_subset_fails_in_ci(shared_data, tmp_path, capsys, monkeyp
     assert len(err) == 1 and f"real subset av2_sensor_logs is unusable, not verified: {changed}: differs" in err[0]
 
 
+@pytest.mark.realdata
 def test_an_unverified_subset_is_skipped_locally(shared_data, tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("CI", raising=False)
     data, changed = _changed_sensor_logs(shared_data, tmp_path)

@@ -56,7 +56,6 @@ def test_eval_with_workers_gives_the_same_numbers(embedded_root, capsys):
 
 @pytest.mark.slow  # 17 s; test_eval_with_workers_gives_the_same_numbers covers the pool in CI
 def test_an_av2_submission_scored_with_workers_gives_the_same_numbers(embedded_root, tmp_path, capsys):
-    pytest.importorskip("av2")
     parquet = tmp_path / "cv.parquet"
     assert main(["eval", "--dataset", "argoverse2", "--method", "cv", "--write-submission", str(parquet)]) == 0
     capsys.readouterr()

@@ -118,6 +118,7 @@ def test_agrees_with_nuscenes_devkit_input_representation(embedded_root):
     assert min(ious) >= 0.85 and np.mean(ious) >= 0.93  # orientation and size
 
 
+@pytest.mark.realdata
 def test_cli_raster_writes_png_or_fails_cleanly(embedded_root, shared_data, tmp_path, capsys):
     import cv2
 

@@ -31,7 +31,6 @@ from adapters.nuscenes import NuScenesAdapter
 from adapters.scenarionet import ScenarioNetAdapter
 from adapters.synthetic import generate
 from bench.core.schema import MapRef
-from tests.conftest import SHARED_DATA
 
 GENERATOR_VERSION = 1  # the embedded generator the embedded digests were computed with
 
@@ -111,33 +110,40 @@ def _embedded(dataset: str) -> Path:
     return generate.ensure_embedded() / dataset
 
 
-def _real(relative: str) -> Path:
-    path = SHARED_DATA / relative
-    if not path.exists():
-        pytest.skip(f"real data not available at {path}")
-    return path
-
-
 CASES: dict[str, Callable[[], DatasetAdapter]] = {
     "av2-embedded-train": lambda: Argoverse2Adapter(_embedded("argoverse2"), "train"),
     "av2-embedded-val": lambda: Argoverse2Adapter(_embedded("argoverse2"), "val"),
-    "av2-real-scenario": lambda: Argoverse2Adapter(_real("av2/motion_forecasting")),
-    "av2-real-sensor": lambda: Argoverse2Adapter(_real("av2/sensor_logs")),
     "nuscenes-embedded-mini_train": lambda: NuScenesAdapter(_embedded("nuscenes"), "mini_train"),
     "nuscenes-embedded-mini_val": lambda: NuScenesAdapter(_embedded("nuscenes"), "mini_val"),
-    "scenarionet-real-all": lambda: ScenarioNetAdapter(_real("scenarionet/nuscenes-mini")),
-    "scenarionet-real-challenge": lambda: ScenarioNetAdapter(
-        _real("scenarionet/nuscenes-mini"), prediction_scenes=_real("nuscenes/prediction_scenes.json")
+}
+
+# The cases on the shared data: `shared` is the `shared_sample` fixture.
+REAL_CASES: dict[str, Callable[[Callable[..., Path]], DatasetAdapter]] = {
+    "av2-real-scenario": lambda shared: Argoverse2Adapter(shared("av2", "motion_forecasting")),
+    "av2-real-sensor": lambda shared: Argoverse2Adapter(shared("av2", "sensor_logs")),
+    "scenarionet-real-all": lambda shared: ScenarioNetAdapter(shared("scenarionet", "nuscenes-mini")),
+    "scenarionet-real-challenge": lambda shared: ScenarioNetAdapter(
+        shared("scenarionet", "nuscenes-mini"), prediction_scenes=shared("nuscenes", "prediction_scenes.json")
     ),
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_the_reader_gives_the_samples_main_gave(case, embedded_root):
-    got = samples_digest(CASES[case]())
+def _assert_the_samples_main_gave(case: str, adapter: DatasetAdapter) -> None:
+    got = samples_digest(adapter)
     if os.environ.get("TRAJSET_PRINT_READER_DIGESTS") == "1":
         print(f'    "{case}": ({got[0]}, "{got[1]}"),')
     assert got == expected_digest(case), f"{case}: the reader's Samples differ from main's (see the module docstring)"
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_reader_gives_the_samples_main_gave(case, embedded_root):
+    _assert_the_samples_main_gave(case, CASES[case]())
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("case", list(REAL_CASES))
+def test_the_reader_gives_the_samples_main_gave_on_real_data(case, shared_sample, embedded_root):
+    _assert_the_samples_main_gave(case, REAL_CASES[case](shared_sample))
 
 
 def test_the_digest_sees_a_one_ulp_change(embedded_root, monkeypatch):

@@ -11,8 +11,6 @@ import pytest
 from bench.runs import config_hash, data_identity, ensure_run, is_complete, run_dir_for, run_key
 from bench.train_config import make_config
 
-pytest.importorskip("torch")
-
 TINY = make_config("covernet", name="store-test", raster="tiny", hidden=64, epochs=1, set_epsilon_m=3.0)
 
 

@@ -16,8 +16,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-torch = pytest.importorskip("torch")
-
 SEEDS = (0, 1, 2)
 
 

@@ -79,6 +79,7 @@ def _files_under(root: Path) -> set[str]:
     return {p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()}
 
 
+@pytest.mark.realdata
 def test_the_manifest_lists_every_shared_file_and_they_verify(shared_data: Path, capsys):
     manifest = load_manifest()
     assert {f.path for f in manifest.files()} == _files_under(shared_data) - {"README.md"}
@@ -105,6 +106,7 @@ def test_every_git_source_is_a_pinned_raw_github_commit():
     assert MANIFEST.name == "subsets.sha256.json"
 
 
+@pytest.mark.realdata
 def test_fetch_from_a_local_server_verifies_and_resumes(shared_data: Path, server, tmp_path: Path, capsys):
     base, served = server
     manifest = _mirror(load_manifest(), shared_data, served, base, SERVED)
@@ -121,6 +123,7 @@ def test_fetch_from_a_local_server_verifies_and_resumes(shared_data: Path, serve
     assert again.downloaded == () and again.problems == () and len(again.present) == 14
 
 
+@pytest.mark.realdata
 def test_fetch_never_overwrites_a_different_file(shared_data: Path, server, tmp_path: Path, capsys):
     base, served = server
     manifest = _mirror(load_manifest(), shared_data, served, base, SERVED)
@@ -137,6 +140,7 @@ def test_fetch_never_overwrites_a_different_file(shared_data: Path, server, tmp_
     ]
 
 
+@pytest.mark.realdata
 def test_a_served_file_that_differs_is_not_placed(shared_data: Path, server, tmp_path: Path):
     base, served = server
     manifest = _mirror(load_manifest(), shared_data, served, base, ("av2/sensor_logs",))
@@ -185,6 +189,7 @@ def shared_copy(shared_data: Path, tmp_path: Path) -> Path:
     return copy
 
 
+@pytest.mark.realdata
 def test_verify_fails_on_one_changed_byte_naming_the_file(shared_copy: Path, capsys):
     changed = shared_copy / "scenarionet" / "nuscenes-mini" / "sd_nuscenes_v1.0-mini_scene-0553.pkl"
     data = bytearray(changed.read_bytes())
@@ -195,6 +200,7 @@ def test_verify_fails_on_one_changed_byte_naming_the_file(shared_copy: Path, cap
     assert len(err) == 1 and err[0].startswith(f"subsets: {changed}: differs from the manifest (sha256 ")
 
 
+@pytest.mark.realdata
 def test_verify_fails_on_a_missing_file_naming_it(shared_copy: Path, capsys):
     missing = shared_copy / "nuscenes" / "drivable_area" / "boston_drivable_area.json"
     missing.unlink()
@@ -203,6 +209,7 @@ def test_verify_fails_on_a_missing_file_naming_it(shared_copy: Path, capsys):
     assert err == [f"subsets: {missing}: missing"]
 
 
+@pytest.mark.realdata
 def test_the_workflow_step_needs_only_the_standard_library(shared_data: Path):
     # `python -S`: no site-packages (no numpy), as on the runner before anything is installed
     repo = Path(__file__).resolve().parent.parent

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 from bench.table_image import table_cells, write_table_image
 from bench.tables import MAIN, RESULTS_DIR, read_csv
 
@@ -26,7 +24,6 @@ def test_cells_are_the_csv_values_with_the_paper_in_brackets():
 
 
 def test_main_table_picture_from_the_golden_csv(tmp_path: Path):
-    pytest.importorskip("matplotlib")
     import matplotlib.image
 
     rows = read_csv(GOLDEN)

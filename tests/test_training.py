@@ -14,10 +14,9 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from tests.reliability.conftest import assert_user_error, run_cli
-
-torch = pytest.importorskip("torch")
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -107,9 +106,14 @@ def test_training_cli_errors(embedded_root, tmp_path, capsys):
     (tmp_path / "broken.json").write_text('{"name": "x", "epoch": 3}')
     assert_user_error(run_cli(["train", "--config", tmp_path / "broken.json"], capsys), "unknown config keys ['epoch']")
     assert_user_error(run_cli(["eval", "--run", tmp_path], capsys), "not a finished run")
-    sample = REPO.parent / "shared" / "data" / "argoverse1" / "forecasting_sample"
+
+
+@pytest.mark.realdata
+def test_training_on_the_forecasting_sample_is_refused(embedded_root, shared_sample, tmp_path, capsys):
+    """The Argoverse 1.1 forecasting sample has no train split (and no maps): one line, exit 2."""
+    sample = shared_sample("argoverse1", "forecasting_sample")
     nomap = ["train", "--config", "covernet_cpu", "--dataset", "argoverse1", "--dataroot", sample]
-    assert run_cli([*nomap, "--out", tmp_path / "nomap"], capsys).code == 2
+    assert_user_error(run_cli([*nomap, "--out", tmp_path / "nomap"], capsys), f"{sample}: no train split here")
 
 
 @pytest.mark.slow

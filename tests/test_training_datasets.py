@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import pytest
 
-torch = pytest.importorskip("torch")
-
 
 def run(tmp_path, dataroot=None, **fields):
     from bench.train_config import make_config
@@ -32,6 +30,7 @@ def test_embedded_datasets(dataset, method, extra, embedded_root, tmp_path):
     assert metrics["minADE_5"] <= metrics["minADE_1"] + 1e-9
 
 
+@pytest.mark.realdata
 def test_real_argoverse2_sensor_logs(shared_data, tmp_path):
     summary, metrics = run(
         tmp_path,

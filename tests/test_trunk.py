@@ -7,13 +7,12 @@ import socket
 from dataclasses import replace
 
 import pytest
+import torch
+import torchvision
 
-torch = pytest.importorskip("torch")
-torchvision = pytest.importorskip("torchvision")
-
-from bench.core.errors import DataFormatError, MissingDataError  # noqa: E402
-from bench.train_config import load_config, make_config, named_configs  # noqa: E402
-from methods.trunk import (  # noqa: E402
+from bench.core.errors import DataFormatError, MissingDataError
+from bench.train_config import load_config, make_config, named_configs
+from methods.trunk import (
     Trunk,
     TrunkConfig,
     build_backbone,

@@ -85,7 +85,7 @@ def test_the_nightly_caches_fetches_and_reads_one_data_folder():
 
 
 def test_the_parsed_nightly_workflow_if_pyyaml_is_installed():
-    yaml = pytest.importorskip("yaml")
+    yaml = pytest.importorskip("yaml")  # PyYAML is optional: no dependency of the project or its test extra
     job = yaml.safe_load(NIGHTLY.read_text())["jobs"]["nightly"]
     caches = [s["with"]["path"] for s in job["steps"] if str(s.get("uses", "")).startswith("actions/cache")]
     assert job["env"]["TRAJSET_NIGHTLY_DATA"] in caches

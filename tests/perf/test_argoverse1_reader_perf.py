@@ -31,7 +31,6 @@ import time
 import pytest
 
 import adapters.argoverse1 as av1
-from tests.conftest import SHARED_DATA
 from tests.perf.helpers import benchmarks_disabled
 from tests.perf.reference_argoverse1_reader import IssueTimeArgoverse1Adapter
 
@@ -43,7 +42,6 @@ GOAL_SEQUENCES_PER_CPU_S = 1000.0
 GOAL_RATIO = 10.0
 
 
-REAL_SAMPLE = SHARED_DATA / "argoverse1" / "forecasting_sample"
 REAL_COPIES = 40
 
 
@@ -56,18 +54,25 @@ def _read_file_by_file(adapter) -> int:
     return sum(1 for sid in adapter.scene_ids() for _ in adapter.iter_scene(sid))
 
 
-@pytest.fixture(scope="module", params=["embedded", "real", "real-x40"])
+@pytest.fixture(
+    scope="module",
+    params=[
+        "embedded",
+        pytest.param("real", marks=pytest.mark.realdata),
+        pytest.param("real-x40", marks=pytest.mark.realdata),
+    ],
+)
 def root(request, embedded_root, tmp_path_factory):
     if request.param == "embedded":
         return embedded_root / "argoverse1", "train"
-    if not REAL_SAMPLE.is_dir():
-        pytest.skip(f"real data not available at {REAL_SAMPLE}")
+    # Looked up for the real params only, so the embedded one runs without the shared data.
+    real_sample = request.getfixturevalue("shared_sample")("argoverse1", "forecasting_sample")
     if request.param == "real":
-        return REAL_SAMPLE, None
+        return real_sample, None
     copies = tmp_path_factory.mktemp("argoverse1-real-x40")
     (copies / "data").mkdir()
     for k in range(REAL_COPIES):
-        for csv in sorted((REAL_SAMPLE / "data").glob("*.csv")):
+        for csv in sorted((real_sample / "data").glob("*.csv")):
             shutil.copyfile(csv, copies / "data" / f"{k}{csv.name}")
     return copies, None
 

@@ -5,8 +5,7 @@ CoverNet (batch 32, |K| = 2206, the devkit's epsilon = 2 m set size) and MTP (ba
 from __future__ import annotations
 
 import pytest
-
-torch = pytest.importorskip("torch")
+import torch
 
 B, K, T, MODES = 32, 2206, 12, 16
 

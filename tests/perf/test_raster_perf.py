@@ -17,20 +17,19 @@ import pytest
 
 from tests.perf.helpers import benchmarks_disabled, build_boston_root
 
+pytestmark = pytest.mark.realdata  # every benchmark here renders the real Boston drivable area
+
 N_SAMPLES = 40
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 @pytest.fixture(scope="module")
-def boston(embedded_root, tmp_path_factory, request):
+def boston(embedded_root, tmp_path_factory, request, shared_sample):
     import cv2
 
     from bench.datasets import open_dataset
-    from tests.conftest import SHARED_DATA
 
-    geojson = SHARED_DATA / "nuscenes" / "drivable_area" / "boston_drivable_area.json"
-    if not geojson.is_file():
-        pytest.skip(f"real Boston drivable area not available at {geojson}")
+    geojson = shared_sample("nuscenes", "drivable_area", "boston_drivable_area.json")
     cv2.setNumThreads(1)
     base = open_dataset("nuscenes", None, "mini_val")
     centre = np.median(np.array([s.present_xy for s in base]), axis=0)

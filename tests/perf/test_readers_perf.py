@@ -34,7 +34,6 @@ from adapters.argoverse2 import SCENARIO_COLUMNS, Argoverse2Adapter
 from adapters.nuscenes import NuScenesAdapter
 from adapters.scenarionet import ScenarioNetAdapter
 from bench.core.safe_pickle import safe_load_pickle
-from tests.conftest import SHARED_DATA
 from tests.perf.helpers import benchmarks_disabled
 
 
@@ -47,24 +46,18 @@ def _run(benchmark: Any, fn: Callable[[], int], samples: int) -> int:
     return int(benchmark(fn))
 
 
-def _real(relative: str) -> Path:
-    path = SHARED_DATA / relative
-    if not path.exists():
-        pytest.skip(f"real data not available at {path}")
-    return path
-
-
 def _skip_heavy(request: pytest.FixtureRequest) -> None:
     if benchmarks_disabled(request.config):
         pytest.skip("a reference of seconds: runs only with --benchmark-enable")
 
 
 # -- Argoverse 2 scenarios ----------------------------------------------------------------------
-@pytest.fixture(scope="module", params=["embedded", "real"])
+@pytest.fixture(scope="module", params=["embedded", pytest.param("real", marks=pytest.mark.realdata)])
 def av2_scenarios(request, embedded_root) -> Argoverse2Adapter:
     if request.param == "embedded":
         return Argoverse2Adapter(embedded_root / "argoverse2", "train")
-    return Argoverse2Adapter(_real("av2/motion_forecasting"))
+    # Looked up for the real param only, so the embedded one runs without the shared data.
+    return Argoverse2Adapter(request.getfixturevalue("shared_sample")("av2", "motion_forecasting"))
 
 
 def _scenario_files(adapter: Argoverse2Adapter) -> list[Path]:
@@ -108,17 +101,19 @@ def test_av2_scenario_av2_loader_reference(benchmark, av2_scenarios, request):
 
 # -- Argoverse 2 sensor logs --------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def av2_sensor() -> tuple[Argoverse2Adapter, int]:
-    adapter = Argoverse2Adapter(_real("av2/sensor_logs"))
+def av2_sensor(shared_sample: Callable[..., Path]) -> tuple[Argoverse2Adapter, int]:
+    adapter = Argoverse2Adapter(shared_sample("av2", "sensor_logs"))
     return adapter, _read_all(adapter)
 
 
+@pytest.mark.realdata
 @pytest.mark.benchmark(group="av2-sensor-reader")
 def test_av2_sensor_reader(benchmark, av2_sensor):
     adapter, n = av2_sensor
     assert _run(benchmark, lambda: _read_all(adapter), n) == n
 
 
+@pytest.mark.realdata
 @pytest.mark.benchmark(group="av2-sensor-reader")
 def test_av2_sensor_feather_reference(benchmark, av2_sensor):
     from av2.utils.io import read_feather
@@ -197,17 +192,19 @@ def test_nuscenes_devkit_tables_reference(benchmark, embedded_root, request):
 
 # -- ScenarioNet --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def scenarionet() -> tuple[ScenarioNetAdapter, int]:
-    adapter = ScenarioNetAdapter(_real("scenarionet/nuscenes-mini"))
+def scenarionet(shared_sample: Callable[..., Path]) -> tuple[ScenarioNetAdapter, int]:
+    adapter = ScenarioNetAdapter(shared_sample("scenarionet", "nuscenes-mini"))
     return adapter, _read_all(adapter)
 
 
+@pytest.mark.realdata
 @pytest.mark.benchmark(group="scenarionet-reader")
 def test_scenarionet_reader(benchmark, scenarionet):
     adapter, n = scenarionet
     assert _run(benchmark, lambda: _read_all(adapter), n) == n
 
 
+@pytest.mark.realdata
 @pytest.mark.benchmark(group="scenarionet-reader")
 def test_scenarionet_unpickle_reference(benchmark, scenarionet):
     adapter, n = scenarionet

@@ -29,10 +29,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from tests.perf.helpers import benchmarks_disabled
-
-torch = pytest.importorskip("torch")
 
 CONFIG = "covernet_paper_argoverse_eps2"
 WORKERS = 2

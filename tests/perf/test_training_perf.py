@@ -6,10 +6,9 @@ the README come from `pytest tests/perf --benchmark-enable`."""
 from __future__ import annotations
 
 import pytest
+import torch
 
 from tests.perf.helpers import benchmarks_disabled
-
-torch = pytest.importorskip("torch")
 
 
 def make_step(backbone: str, hidden: int, size: int, batch: int, k: int = 2206):

@@ -30,7 +30,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tests.conftest import SHARED_DATA
 from tests.reliability.conftest import (
     Snapshot,
     assert_success,
@@ -43,11 +42,14 @@ from tests.reliability.conftest import (
 
 @dataclass(frozen=True)
 class Base:
-    """A small dataroot: how to build it, the dataset it is, the split to name (None: default)."""
+    """A small dataroot: how to build it (`build(source, root)`), the dataset it is, the split to
+    name (None: default), and the folder of the shared data it copies (`shared`: `source` is that
+    folder, through the `shared_sample` fixture; empty: `source` is the embedded dataset)."""
 
     build: Callable[[Path, Path], None]
     dataset: str
     split: str | None
+    shared: tuple[str, ...] = ()
 
 
 def _writable(root: Path) -> None:
@@ -55,13 +57,6 @@ def _writable(root: Path) -> None:
     for p in [root, *root.rglob("*")]:
         if not p.is_symlink():
             p.chmod(0o755 if p.is_dir() else 0o644)
-
-
-def _shared(*parts: str) -> Path:
-    path = SHARED_DATA.joinpath(*parts)
-    if not path.exists():
-        pytest.skip(f"real data not available at {path}")
-    return path
 
 
 def _av1(maps: bool) -> Callable[[Path, Path], None]:
@@ -75,8 +70,8 @@ def _av1(maps: bool) -> Callable[[Path, Path], None]:
     return build
 
 
-def _av1_real(embedded: Path, root: Path) -> None:
-    shutil.copytree(_shared("argoverse1", "forecasting_sample", "data"), root / "data")
+def _av1_real(sample: Path, root: Path) -> None:
+    shutil.copytree(sample / "data", root / "data")
     _writable(root)
 
 
@@ -85,8 +80,8 @@ def _av2(embedded: Path, root: Path) -> None:
         shutil.copytree(scenario, root / "val" / scenario.name)
 
 
-def _av2_sensor(embedded: Path, root: Path) -> None:
-    log = sorted(p for p in _shared("av2", "sensor_logs").iterdir() if p.is_dir())[0]
+def _av2_sensor(logs: Path, root: Path) -> None:
+    log = sorted(p for p in logs.iterdir() if p.is_dir())[0]
     shutil.copytree(log, root / log.name)
     _writable(root)
 
@@ -97,8 +92,7 @@ def _nuscenes(embedded: Path, root: Path) -> None:
     copy_nuscenes_tables(embedded / "nuscenes", root)
 
 
-def _scenarionet(embedded: Path, root: Path) -> None:
-    src = _shared("scenarionet", "nuscenes-mini")
+def _scenarionet(src: Path, root: Path) -> None:
     for name in ("sd_nuscenes_v1.0-mini_scene-0553.pkl", "sd_nuscenes_v1.0-mini_scene-0757.pkl"):
         shutil.copyfile(src / name, root / name)
     _writable(root)
@@ -107,11 +101,12 @@ def _scenarionet(embedded: Path, root: Path) -> None:
 BASES: dict[str, Base] = {
     "av1": Base(_av1(maps=False), "argoverse1", "val"),
     "av1-maps": Base(_av1(maps=True), "argoverse1", "val"),
-    "av1-real": Base(_av1_real, "argoverse1", None),
+    "av1-real": Base(_av1_real, "argoverse1", None, shared=("argoverse1", "forecasting_sample")),
     "av2": Base(_av2, "argoverse2", "val"),
-    "av2-sensor": Base(_av2_sensor, "argoverse2", None),
+    "av2-sensor": Base(_av2_sensor, "argoverse2", None, shared=("av2", "sensor_logs")),
     "nuscenes": Base(_nuscenes, "nuscenes", "mini_val"),
-    "scenarionet": Base(_scenarionet, "scenarionet", "all"),  # named: `sets build` would prefer `train`
+    # the split named: `sets build` would prefer `train`
+    "scenarionet": Base(_scenarionet, "scenarionet", "all", shared=("scenarionet", "nuscenes-mini")),
 }
 
 # --- corruptions -----------------------------------------------------------------------------------
@@ -123,6 +118,13 @@ class Replace:
     and their return value is ignored)."""
 
     fn: Callable[[Any], Any]
+
+
+@dataclass(frozen=True)
+class ReadsShared:
+    """A corruption that also reads a file of the shared data: `fn(root, shared_sample)`."""
+
+    fn: Callable[[Path, Callable[..., Path]], None]
 
 
 def _apply(edit: Callable[[Any], Any] | Replace, data: Any) -> Any:
@@ -500,19 +502,19 @@ def sn_map_polyline_nan(data: dict[str, Any]) -> None:
     data["map_features"][fid]["polyline"] = line
 
 
-def sn_scenes_file(content: Any) -> Callable[[Path], None]:
+def sn_scenes_file(content: Any) -> Callable[[Path], None] | ReadsShared:
     """A --prediction-scenes file next to the pickles (`scenes.json`): `content` as JSON, or
     a callable of the real split file's content."""
 
-    def corrupt(root: Path) -> None:
-        if callable(content):
-            real = json.loads(_shared("nuscenes", "prediction_scenes.json").read_text())
-            data = content({k: v for k, v in real.items() if k in ("scene-0553", "scene-0757")})
-        else:
-            data = content
+    def write(root: Path) -> None:
+        (root / "scenes.json").write_text(json.dumps(content))
+
+    def from_real(root: Path, shared: Callable[..., Path]) -> None:
+        real = json.loads(shared("nuscenes", "prediction_scenes.json").read_text())
+        data = content({k: v for k, v in real.items() if k in ("scene-0553", "scene-0757")})
         (root / "scenes.json").write_text(json.dumps(data))
 
-    return corrupt
+    return ReadsShared(from_real) if callable(content) else write
 
 
 def sn_scenes_folder(root: Path) -> None:
@@ -524,7 +526,7 @@ def _nothing(root: Path) -> None:
 
 
 # key -> (base, corruption). Keys are shared by the cases (and commands) that read that copy.
-CORRUPTIONS: dict[str, tuple[str, Callable[[Path], None]]] = {
+CORRUPTIONS: dict[str, tuple[str, Callable[[Path], None] | ReadsShared]] = {
     # Argoverse 1.1 -- coordinates of the AGENT track (scored): errors naming file, track, row
     "av1-real-agent-x-inf-present": ("av1-real", av1_agent_cell(19, "X", "inf")),  # the issue's row 1
     "av1-agent-y-nan-future": ("av1", av1_agent_cell(30, "Y", "nan")),
@@ -709,21 +711,47 @@ CORRUPTIONS: dict[str, tuple[str, Callable[[Path], None]]] = {
 }
 
 
-@pytest.fixture(scope="module")
-def roots(embedded_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Path]:
-    """`roots(key)`: the dataroot of corruption `key`, built on first use in this module."""
+def _on_real_data(key: str) -> bool:
+    return bool(BASES[CORRUPTIONS[key][0]].shared)
+
+
+def _copies(
+    embedded_root: Path, tmp_path_factory: pytest.TempPathFactory, shared: Callable[..., Path] | None
+) -> Callable[[str], Path]:
+    """`get(key)`: the dataroot of corruption `key`, built on first use in this module; a base
+    copied from the shared data only with `shared` (the `shared_sample` lookup), an embedded
+    one only without it, so an embedded case never skips for want of the shared data."""
     built: dict[str, Path] = {}
 
     def get(key: str) -> Path:
         if key not in built:
             base, corrupt = CORRUPTIONS[key]
+            assert _on_real_data(key) == (shared is not None), f"{key}: take `real_roots` for real data, else `roots`"
             root = tmp_path_factory.mktemp(key[:40])
-            BASES[base].build(embedded_root, root)
-            corrupt(root)
+            BASES[base].build(embedded_root if shared is None else shared(*BASES[base].shared), root)
+            if isinstance(corrupt, ReadsShared):
+                assert shared is not None
+                corrupt.fn(root, shared)
+            else:
+                corrupt(root)
             built[key] = root
         return built[key]
 
     return get
+
+
+@pytest.fixture(scope="module")
+def roots(embedded_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Path]:
+    """`roots(key)`: the dataroot of corruption `key` of an embedded base."""
+    return _copies(embedded_root, tmp_path_factory, None)
+
+
+@pytest.fixture(scope="module")
+def real_roots(
+    embedded_root: Path, tmp_path_factory: pytest.TempPathFactory, shared_sample: Callable[..., Path]
+) -> Callable[[str], Path]:
+    """`real_roots(key)`: the dataroot of corruption `key` of a base copied from the shared data."""
+    return _copies(embedded_root, tmp_path_factory, shared_sample)
 
 
 # --- commands --------------------------------------------------------------------------------------
@@ -761,15 +789,8 @@ class Case:
     extra: tuple[str, ...] = field(default=())
 
 
-REAL_DATA_BASES = frozenset({"av1-real", "av2-sensor", "scenarionet"})
-
-
-def _marks(key: str) -> tuple[Any, ...]:
-    return (pytest.mark.realdata,) if CORRUPTIONS[key][0] in REAL_DATA_BASES else ()
-
-
 def case(key: str, command: str, *needles: str, extra: tuple[str, ...] = ()) -> Any:
-    return pytest.param(Case(key, command, needles, extra), id=f"{key}-{command}", marks=_marks(key))
+    return pytest.param(Case(key, command, needles, extra), id=f"{key}-{command}")
 
 
 AV1_CSV = "{root}/val/data/201.csv"
@@ -935,9 +956,7 @@ ERRORS = [
 ]
 
 
-@pytest.mark.parametrize("case", ERRORS)
-def test_dataset_error(case: Case, roots, cli, tmp_path):
-    root = roots(case.key)
+def _assert_dataset_error(case: Case, root: Path, cli, tmp_path: Path) -> None:
     out = tmp_path / "out"
     out.mkdir()
     data, outputs = Snapshot(root), Snapshot(out)
@@ -947,10 +966,21 @@ def test_dataset_error(case: Case, roots, cli, tmp_path):
     outputs.assert_unchanged()  # no PNG, no .npz, nothing partial
 
 
+@pytest.mark.parametrize("case", [p for p in ERRORS if not _on_real_data(p.values[0].key)])
+def test_dataset_error(case: Case, roots, cli, tmp_path):
+    _assert_dataset_error(case, roots(case.key), cli, tmp_path)
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("case", [p for p in ERRORS if _on_real_data(p.values[0].key)])
+def test_dataset_error_on_real_data(case: Case, real_roots, cli, tmp_path):
+    _assert_dataset_error(case, real_roots(case.key), cli, tmp_path)
+
+
 # --- a bad value in a neighbour track: a missing frame, counted, scores unchanged ---------------
 
 NEIGHBOURS = [
-    pytest.param(key, clean, 1, id=name, marks=_marks(key))
+    pytest.param(key, clean, 1, id=name)
     for key, clean, name in (
         ("av1-neighbour-x-nan", "av1-clean", "av1-neighbour-x-nan"),
         ("av2-unscored-nan", "av2-clean", "av2-unscored-track-nan"),
@@ -966,8 +996,7 @@ def _json(result: Any) -> dict[str, Any]:
     return dict(json.loads(result.out))
 
 
-@pytest.mark.parametrize(("key", "clean", "dropped"), NEIGHBOURS)
-def test_bad_neighbour_frame_is_missing_and_counted(key, clean, dropped, roots, cli, tmp_path):
+def _assert_missing_and_counted(key: str, clean: str, dropped: int, roots: Callable[[str], Path], cli, tmp_path: Path):
     root, clean_root = roots(key), roots(clean)
     data = Snapshot(root)
     summary = _json(cli([*argv("summary", key, root, tmp_path), "--json"]))
@@ -981,6 +1010,17 @@ def test_bad_neighbour_frame_is_missing_and_counted(key, clean, dropped, roots, 
         # the same samples scored the same (up to summation-order rounding of the city transform)
         assert scores and all(np.isfinite(got[k]) and np.isclose(got[k], want[k], rtol=1e-12, atol=0) for k in scores)
     data.assert_unchanged()
+
+
+@pytest.mark.parametrize(("key", "clean", "dropped"), [p for p in NEIGHBOURS if not _on_real_data(p.values[0])])
+def test_bad_neighbour_frame_is_missing_and_counted(key, clean, dropped, roots, cli, tmp_path):
+    _assert_missing_and_counted(key, clean, dropped, roots, cli, tmp_path)
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize(("key", "clean", "dropped"), [p for p in NEIGHBOURS if _on_real_data(p.values[0])])
+def test_bad_neighbour_frame_is_missing_and_counted_on_real_data(key, clean, dropped, real_roots, cli, tmp_path):
+    _assert_missing_and_counted(key, clean, dropped, real_roots, cli, tmp_path)
 
 
 def test_neighbour_frame_is_missing_in_the_sample(roots):

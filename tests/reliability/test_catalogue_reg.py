@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import torch
 
 from bench.cli import main
 from bench.core import registry
@@ -341,7 +342,6 @@ RUN_FILES = ("config.json", "run.json", "set.npz", "final.pt", "checkpoint.pt", 
 @pytest.fixture(scope="module")
 def finished(embedded_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One small trained run (CoverNet, tiny rasters, one epoch on embedded Argoverse 1), built once."""
-    torch = pytest.importorskip("torch")
     root = tmp_path_factory.mktemp("catalogue-reg-run")
     config = root / "tiny.json"
     config.write_text(json.dumps(TINY))
@@ -373,7 +373,6 @@ def edit_json(path: Path, **values: Any) -> None:
 
 def other_config_weights(path: Path) -> None:
     """final.pt of another config: an output layer with 5 rows instead of |K|."""
-    torch = pytest.importorskip("torch")
     state = torch.load(path, weights_only=True)
     model = dict(state["model"])
     model["output.weight"], model["output.bias"] = model["output.weight"][:5], model["output.bias"][:5]

@@ -25,12 +25,11 @@ from typing import Any, Literal, get_args, get_origin
 
 import numpy as np
 import pytest
+import torch
 
 from bench.cli import main
 from bench.core.outputs import MARKER_NAME, write_marker
 from tests.reliability.conftest import Snapshot, assert_success, assert_user_error, copy_tree
-
-torch = pytest.importorskip("torch")
 
 TINY: dict[str, Any] = {"name": "catalogue", "method": "covernet", "raster": "tiny", "hidden": 64, "epochs": 1}
 RUN_FILES = ("config.json", "run.json", "set.npz", "final.pt", "checkpoint.pt", "log.jsonl", MARKER_NAME)

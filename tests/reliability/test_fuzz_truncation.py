@@ -28,10 +28,10 @@ import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from tests.conftest import SHARED_DATA
 from tests.reliability.conftest import (
     Snapshot,
     assert_success,
@@ -153,22 +153,24 @@ FORMATS: dict[str, Format] = {
     ),  # killed before the end
 }
 
-CASES = [
-    pytest.param(name, command, offset, id=f"{name}-{command}-{offset}")
-    for name, fmt in FORMATS.items()
-    for command in fmt.commands
-    for offset in OFFSETS
-]
+# The module fixtures that copy the shared data (`shared_sample`): their cases are `realdata`.
+REAL_TEMPLATES = frozenset({"av2_sensor_root", "scenarionet_root"})
+
+
+def _cases(real: bool) -> list[Any]:
+    return [
+        pytest.param(name, command, offset, id=f"{name}-{command}-{offset}")
+        for name, fmt in FORMATS.items()
+        if (fmt.template in REAL_TEMPLATES) == real
+        for command in fmt.commands
+        for offset in OFFSETS
+    ]
+
+
+CASES, REAL_CASES = _cases(real=False), _cases(real=True)
 
 
 # --- pristine folders, built once per module ---------------------------------------------------
-
-
-def _shared(*parts: str) -> Path:
-    path = SHARED_DATA.joinpath(*parts)
-    if not path.is_dir():
-        pytest.skip(f"real data not available at {path}")
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -198,9 +200,9 @@ def av2_root(embedded_root: Path, tmp_path_factory: pytest.TempPathFactory) -> P
 
 
 @pytest.fixture(scope="module")
-def av2_sensor_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def av2_sensor_root(tmp_path_factory: pytest.TempPathFactory, shared_sample: Callable[..., Path]) -> Path:
     """One real Argoverse 2 sensor log (../shared/data/av2/sensor_logs)."""
-    logs = sorted(p for p in _shared("av2", "sensor_logs").iterdir() if p.is_dir())
+    logs = sorted(p for p in shared_sample("av2", "sensor_logs").iterdir() if p.is_dir())
     root = tmp_path_factory.mktemp("av2-sensor")
     shutil.copytree(logs[0], root / logs[0].name)
     for p in root.rglob("*"):  # the shared files are read-only; the copies must be writable to truncate
@@ -209,9 +211,9 @@ def av2_sensor_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def scenarionet_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def scenarionet_root(tmp_path_factory: pytest.TempPathFactory, shared_sample: Callable[..., Path]) -> Path:
     """Two real ScenarioNet nuScenes-mini scenes (../shared/data/scenarionet), the smallest."""
-    src = _shared("scenarionet", "nuscenes-mini")
+    src = shared_sample("scenarionet", "nuscenes-mini")
     root = tmp_path_factory.mktemp("scenarionet")
     for name in ("sd_nuscenes_v1.0-mini_scene-0757.pkl", "sd_nuscenes_v1.0-mini_scene-0553.pkl"):
         shutil.copyfile(src / name, root / name)
@@ -252,12 +254,8 @@ def run_root(embedded_root: Path, tmp_path_factory: pytest.TempPathFactory) -> P
 # --- the cases -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("name", "command", "offset"), CASES)
-def test_truncated_file(
-    name: str, command: str, offset: str, request: pytest.FixtureRequest, cli, tmp_path: Path
-) -> None:
+def _assert_truncated_file_fails_cleanly(name: str, command: str, offset: str, template: Path, cli, tmp_path: Path):
     fmt = FORMATS[name]
-    template: Path = request.getfixturevalue(fmt.template)
     # The copy sits beside the template's siblings (the run's config), in this test's folder.
     root = tmp_path / template.name
     shutil.copytree(template, root, symlinks=True)
@@ -275,3 +273,21 @@ def test_truncated_file(
     else:
         assert_user_error(result, victim.name)
     snap.assert_unchanged()
+
+
+@pytest.mark.parametrize(("name", "command", "offset"), CASES)
+def test_truncated_file(
+    name: str, command: str, offset: str, request: pytest.FixtureRequest, cli, tmp_path: Path
+) -> None:
+    template: Path = request.getfixturevalue(FORMATS[name].template)
+    _assert_truncated_file_fails_cleanly(name, command, offset, template, cli, tmp_path)
+
+
+@pytest.mark.realdata
+@pytest.mark.usefixtures("shared_data")  # the template fixture is looked up by name, so not seen in the signature
+@pytest.mark.parametrize(("name", "command", "offset"), REAL_CASES)
+def test_truncated_real_file(
+    name: str, command: str, offset: str, request: pytest.FixtureRequest, cli, tmp_path: Path
+) -> None:
+    template: Path = request.getfixturevalue(FORMATS[name].template)
+    _assert_truncated_file_fails_cleanly(name, command, offset, template, cli, tmp_path)
