@@ -225,7 +225,9 @@ def test_readme_commands_name_their_outputs_outside_the_checkout_or_in_trajset_o
 
 # Commands the checkout test cannot run: data that is not here, multi-process launchers,
 # interrupted runs.
-UNAVAILABLE = re.compile(r"/data/|/tmp/scale|my_preds\.json|resnet50-imagenet|--resume|\$I\b|^torchrun|^pip |^tox ")
+UNAVAILABLE = re.compile(
+    r"(?<!\.\./shared)/data/|/tmp/scale|my_preds\.json|resnet50-imagenet|--resume|\$I\b|^torchrun|^pip |^tox "
+)
 # Commands that train models (minutes): run only with TRAJSET_SLOW=1 (nightly), with one
 # epoch, and tables with their baseline rows, since only where they write is under test.
 TRAINS = re.compile(r"\btrain\b|--run\b|compare --method soft_cover|^trajset-bench table (?!--list)\w+(?!.*--methods)")
