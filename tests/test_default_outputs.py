@@ -223,8 +223,8 @@ def test_readme_commands_name_their_outputs_outside_the_checkout_or_in_trajset_o
     assert not bad, "\n".join(bad)
 
 
-# Commands the checkout test cannot run: data that is not here, multi-process launchers,
-# interrupted runs.
+# Commands the checkout test cannot run: data that is not here (../shared/data is, for the
+# realdata test), multi-process launchers, interrupted runs.
 UNAVAILABLE = re.compile(
     r"(?<!\.\./shared)/data/|/tmp/scale|my_preds\.json|resnet50-imagenet|--resume|\$I\b|^torchrun|^pip |^tox "
 )
