@@ -5,8 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 from bench.paper.drawing import table_cells, write_table_image
 from bench.paper.specs import MAIN
 from bench.paper.tables import RESULTS_DIR, read_csv
@@ -27,7 +25,6 @@ def test_cells_are_the_csv_values_with_the_paper_in_brackets():
 
 
 def test_main_table_picture_from_the_golden_csv(tmp_path: Path):
-    pytest.importorskip("matplotlib")
     import matplotlib.image
 
     rows = read_csv(GOLDEN)

@@ -7,14 +7,13 @@ import socket
 from dataclasses import replace
 
 import pytest
+import torch
+import torchvision
 
-torch = pytest.importorskip("torch")
-torchvision = pytest.importorskip("torchvision")
-
-from bench.core.errors import DataFormatError, MissingDataError  # noqa: E402
-from bench.training.configs import load_config, named_configs  # noqa: E402
-from methods.config import make_config  # noqa: E402
-from methods.trunk import (  # noqa: E402
+from bench.core.errors import DataFormatError, MissingDataError
+from bench.training.configs import load_config, named_configs
+from methods.config import make_config
+from methods.trunk import (
     Trunk,
     TrunkConfig,
     build_backbone,
