@@ -13,7 +13,7 @@ coordinate limit; timestamps in order and never zero (np.unique may keep either 
 zero); at least the protocol's frames; exactly one AGENT track, whose first row says AGENT and
 which is observed on every protocol frame; a known city where maps are present. Every file of a
 batch pyarrow cannot parse comes back as None. The Samples are bit for bit those of the
-per-file reader (`tests/test_argoverse1_batch.py`: the embedded and real files, and batches
+per-file reader (`tests/adapters/test_argoverse1_batch.py`: the embedded and real files, and batches
 mixing good files with every kind of damaged one).
 """
 

@@ -184,7 +184,7 @@ class TrainConfig:
         shuffle_targets: a control, not a method: train on other samples' futures (a
             permutation of the training items seeded by `seed`), so the model can learn no
             relation between a scene and its future. The deliberately broken method that the
-            tolerance tests must catch (`tests/test_table_main.py`).
+            tolerance tests must catch (`tests/paper/test_table_main.py`).
     """
 
     # Whether the method classifies over a trajectory set (`SetMethodConfig`): a test holds it

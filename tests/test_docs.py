@@ -114,3 +114,21 @@ def test_pages_missing_from_nav_names_an_orphan_page(tmp_path):
     assert nav_pages(mkdocs_yml) == {"index.md", "sub/deep.md"}
     assert pages_missing_from_nav(docs, mkdocs_yml) == ["orphan.md"]
     assert pages_missing_from_nav(docs, "site_name: x\n") == ["index.md", "orphan.md", "sub/deep.md"]
+
+
+def test_the_readme_python_example_runs_as_written(embedded_root):
+    """The README's Python example, exactly as written, runs on the embedded dataset and
+    prints a finite minADE_5 in metres."""
+    import math
+    import os
+    import subprocess
+    import sys
+
+    blocks = re.findall(r"^```python\n(.*?)^```", (REPO / "README.md").read_text(), flags=re.DOTALL | re.MULTILINE)
+    assert len(blocks) == 1, "the README holds one Python example"
+    result = subprocess.run(
+        [sys.executable, "-c", blocks[0]], capture_output=True, text=True, cwd=REPO, env=os.environ, check=False
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    value = float(result.stdout.strip().splitlines()[-1])
+    assert math.isfinite(value) and 0 < value < 100

@@ -4,7 +4,7 @@ dataset names.
 
 `adapters.base.DatasetAdapter` and every adapter registered in `bench.core.registry.DATASETS`
 satisfy `Adapter` (checked statically by mypy and at run time in
-`tests/test_adapter_protocol.py`). The capabilities:
+`tests/core/test_adapter_protocol.py`). The capabilities:
 
 - `has_maps` (per split): whether the split's samples refer to maps, so that drivable-area
   rasters (DAC, off-road labels) and map rasters can be made. Argoverse 1.1 maps are optional

@@ -6,7 +6,7 @@ stable descending sort; a sample with fewer than k valid modes is scored on the 
 as nuscenes-devkit does (so single-mode methods give the same value for every k).
 
 Named flavours (docs/protocols.md, "Metric definitions"). Each miss rule is its reference's, down to
-a distance of exactly 2 m (tests/test_metrics.py, `test_miss_at_exactly_the_threshold`):
+a distance of exactly 2 m (tests/core/test_metrics.py, `test_miss_at_exactly_the_threshold`):
 `paper` follows the paper's MissRate_{k,d} (section 5.3 "Metrics": its formula sets the
 indicator on min over modes of max_tau ||s_tau - s^_tau|| <= d, the condition of a hit, so
 exactly d is a hit and a miss is > d);

@@ -16,7 +16,7 @@ axis-aligned (north-up, global) square of half-side 50 m around the agent (`radi
 `StaticLayerRasterizer.make_representation`), each one whole, so with the paper's 80 m
 ahead the far part of the image has drivable area but no lanes (`lane_radius_m`).
 
-Where this still differs from the devkit (measured in tests/test_raster.py): a lane is
+Where this still differs from the devkit (measured in tests/inputs/test_raster.py): a lane is
 selected when its centreline meets the square, the devkit tests the lane polygon (up to half
 a lane width wider); lane hue comes from the segment direction in 1.45-degree bins, the
 devkit's from each discretised pose's yaw; the devkit draws lanes north-up, 5 px at any
@@ -71,7 +71,7 @@ COLOURS: Final[dict[str, RGB]] = {  # nuscenes-devkit defaults (SPEC 2.3)
 # nuscenes-devkit's: `draw_lanes_on_image` (nuscenes/prediction/input_representation/
 # static_layers.py, devkit 1.2.0) draws every lane with `thickness=5` pixels at the
 # rasterizer's own resolution. At the paper extent the lane IoU against the devkit is 0.93 at
-# this width and 0.42 at 2 px (tests/test_raster.py).
+# this width and 0.42 at 2 px (tests/inputs/test_raster.py).
 DEVKIT_LANE_THICKNESS_PX: Final = 5
 
 

@@ -19,7 +19,7 @@ Two candidate pools (`SetPool`): `uncovered` (the default, the suite's construct
 its first set files) picks only among still-uncovered trajectories, so members never cover
 each other; `all` is the textbook greedy set cover, which may pick an already covered
 trajectory when it covers more of the remainder. Greedy guarantees neither pool the
-smaller set (see tests/test_trajsets.py for an instance where `all` is larger).
+smaller set (see tests/inputs/test_trajsets.py for an instance where `all` is larger).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ Format (docs/uncertainty.md): a NumPy `.npz` (zip of `.npy` arrays, read with
 
 Entries keep the order the samples were scored in, so a row's column is exactly
 `bench.core.bootstrap.row_mean` of its entries (the mean over seeds of each seed's mean over
-its samples: bit for bit the CSV's number before formatting; tests/test_per_sample.py). The
+its samples: bit for bit the CSV's number before formatting; tests/paper/test_per_sample.py). The
 bootstrap pairs rows by `sample_id`, in sorted order.
 """
 

@@ -5,7 +5,7 @@ This is `adapters/argoverse1.py` at commit d6259a1 (the last commit before the p
 path, 48538b3), the all-pandas reader whose speed the issue quotes (98 sequences/s on real
 CSVs). Do not use it to read data and do not improve it: it exists so that
 `tests/perf/test_argoverse1_reader_perf.py` can give the reader's speed-up over the issue-time
-reader in the same pytest-benchmark run, and so that `tests/test_argoverse1_reader.py` can
+reader in the same pytest-benchmark run, and so that `tests/adapters/test_argoverse1_reader.py` can
 check that today's reader gives the same Samples as it.
 
 Two changes to the copied code, each marked `REFERENCE:`:

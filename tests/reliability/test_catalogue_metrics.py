@@ -42,7 +42,7 @@ Corruption = Callable[[Records], "Records | str | bytes | None"]
 @pytest.fixture(scope="module")
 def submission(embedded_root: Path) -> tuple[Records, list[str]]:
     """The constant-velocity submission of the embedded mini_val split (records, built once,
-    as tests/test_cli.py's `write_submission` does) and the split's sample keys in order."""
+    as tests/cli/test_cli.py's `write_submission` does) and the split's sample keys in order."""
     from baselines.constant_velocity import ConstantVelocity
     from bench.datasets import open_dataset
 

@@ -212,7 +212,7 @@ def test_verify_fails_on_a_missing_file_naming_it(shared_copy: Path, capsys):
 @pytest.mark.realdata
 def test_the_workflow_step_needs_only_the_standard_library(shared_data: Path):
     # `python -S`: no site-packages (no numpy), as on the runner before anything is installed
-    repo = Path(__file__).resolve().parent.parent
+    repo = Path(__file__).resolve().parents[2]
     done = subprocess.run(
         [sys.executable, "-S", "-m", "bench.paper.subsets", "verify", str(shared_data), "--only", "av2/sensor_logs"],
         cwd=repo,

@@ -10,7 +10,7 @@ from the parsed-sample cache.
 
 A digest that no longer matches means a reader's Samples changed. When that is intended
 (a reader's rule changed, or the embedded generator did), print the new digests with
-`TRAJSET_PRINT_READER_DIGESTS=1 pytest tests/test_readers_identity.py -s` and update the
+`TRAJSET_PRINT_READER_DIGESTS=1 pytest tests/adapters/test_readers_identity.py -s` and update the
 table by hand, saying why in the commit.
 """
 

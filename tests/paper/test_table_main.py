@@ -38,7 +38,7 @@ from bench.paper.tables import (
 )
 
 GOLDEN = RESULTS_DIR / "embedded" / "table_main.csv"
-MEASURED = Path(__file__).resolve().parent / "data" / "table_main"
+MEASURED = Path(__file__).resolve().parents[1] / "data" / "table_main"
 BASELINES = [r for r in MAIN.rows if r.method not in LEARNED]
 
 
@@ -194,5 +194,5 @@ def test_the_docs_state_the_tolerances_of_the_golden():
     """docs/tolerances.md is `trajset-bench table main --tolerances` on the stored golden."""
     from bench.paper.tables import tolerance_report
 
-    docs = Path(__file__).resolve().parent.parent / "docs" / "tolerances.md"
+    docs = Path(__file__).resolve().parents[2] / "docs" / "tolerances.md"
     assert docs.read_text() == tolerance_report(MAIN, read_csv(GOLDEN)), "regenerate docs/tolerances.md"

@@ -1,4 +1,4 @@
-"""Run the CLI with every training run SIGKILLed at one batch: `python tests/kill_at_batch.py
+"""Run the CLI with every training run SIGKILLed at one batch: `python tests/training/kill_at_batch.py
 EPOCH:BATCH train ...`. The resume tests use it to stop a run mid-epoch, through the
 `on_batch` callback of `bench.training.train_run` (the training loop has no test hook)."""
 

@@ -17,7 +17,7 @@ from bench.leaderboards import boards as leaderboards
 from bench.paper import per_sample
 from bench.paper.specs import MAIN, PER_SAMPLE, TEST
 from bench.paper.tables import build_table, format_rows
-from tests.test_scoring import HalfPlaneMap, batch, dac
+from tests.core.test_scoring import HalfPlaneMap, batch, dac
 
 
 def test_the_scorers_per_sample_values_give_its_metrics_bit_for_bit():

@@ -16,7 +16,7 @@ import pytest
 
 from bench.paper.subsets import MANIFEST
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 WORKFLOWS = sorted((REPO / ".github" / "workflows").glob("*.yml"))
 NIGHTLY = REPO / ".github" / "workflows" / "nightly.yml"
 PATH_KEYS = ("path", "cache-dependency-path", "working-directory")

@@ -84,7 +84,7 @@ def test_real_rows_on_the_papers_split_are_ranked_beside_the_papers_rows(embedde
 
 def test_a_submission_is_scored_and_ranked_beside_the_method_it_came_from(embedded_root, tmp_path, capsys):
     from bench.datasets import open_dataset
-    from tests.test_cli import write_submission
+    from tests.cli.test_cli import write_submission
 
     write_submission(tmp_path / "cv.json", open_dataset("nuscenes", None, "mini_val"))
     args = ["--submission", str(tmp_path / "cv.json"), "--table", "main", "--datasets", "nuscenes"]

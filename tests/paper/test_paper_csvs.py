@@ -192,7 +192,7 @@ def test_cross_references_inside_the_paper():
 def _paper_tex() -> str:
     env = os.environ.get("TRAJSET_PAPER_TEX")
     path = (
-        Path(env) if env else Path(__file__).resolve().parents[2] / "shared/paper/trajectory-sets-domain-knowledge.tex"
+        Path(env) if env else Path(__file__).resolve().parents[3] / "shared/paper/trajectory-sets-domain-knowledge.tex"
     )
     if not path.is_file():
         pytest.skip(f"the paper's LaTeX source is not at {path} (set TRAJSET_PAPER_TEX)")

@@ -7,7 +7,7 @@ number is trained and measured in the test.
 All three are `slow` (`tox -e nightly` runs them): CI checks the learned rows more tightly
 through `tox -e table_main` (every learned cell of the main table, trained, against its golden's
 seed spread), and `tox -e tables` checks the same two directions on the regenerated figure and table
-(tests/test_figures.py: `test_offroad_loss_raises_dac_on_the_regenerated_csv`, DAC over the
+(tests/paper/test_figures.py: `test_offroad_loss_raises_dac_on_the_regenerated_csv`, DAC over the
 ranks rises with lambda, seeds 0 1 2; `test_residuals_shrink_on_the_regenerated_csv`, residual
 l1 falls from 16 to 64 anchors and from eps 3 to eps 2, seeds 0 1 2)."""
 

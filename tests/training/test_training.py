@@ -18,7 +18,7 @@ import torch
 
 from tests.reliability.conftest import assert_user_error, run_cli
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def config_file(tmp_path: Path, name: str, **fields) -> Path:
@@ -37,7 +37,10 @@ def cli(args, env=None, check=True):
 def killed_cli(at, args):
     """`cli(args)` with the training run SIGKILLed before batch `at` ("epoch:batch")."""
     return subprocess.run(
-        [sys.executable, str(REPO / "tests" / "kill_at_batch.py"), at, *args], capture_output=True, text=True, cwd=REPO
+        [sys.executable, str(REPO / "tests" / "training" / "kill_at_batch.py"), at, *args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
     )
 
 

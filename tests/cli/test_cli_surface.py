@@ -9,7 +9,7 @@ from pathlib import Path
 
 from bench.cli.main import build_parser
 
-SURFACE = Path(__file__).resolve().parent / "data" / "cli_surface.txt"
+SURFACE = Path(__file__).resolve().parents[1] / "data" / "cli_surface.txt"
 
 
 def surface(parser: argparse.ArgumentParser, prefix: str = "trajset-bench") -> list[str]:
