@@ -22,36 +22,27 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from bench.core.adapter import Adapter
+from bench.core.adapter import Adapter as Adapter
 from bench.core.errors import BenchError, MissingDataError, UnknownNameError
 from bench.core.metrics import DEFAULT_KS
 from bench.core.registry import LEARNED, METHODS
 from bench.core.registry import register as register_target
-from bench.core.scoring import DacMode, EvalResult
-from bench.datasets import open_dataset
-from bench.evaluation.checks import CheckResult, check_method, check_run
+from bench.core.scoring import DacMode
+from bench.core.scoring import EvalResult as EvalResult
+from bench.datasets import open_dataset as open_dataset
+from bench.evaluation.checks import CheckResult as CheckResult
+from bench.evaluation.checks import check_method as check_method
+from bench.evaluation.checks import check_run as check_run
 from bench.evaluation.harness import evaluate_method
 from bench.evaluation.submissions import evaluate_submission
 from bench.leaderboards.boards import leaderboard_path, read
-from bench.leaderboards.compare import Candidate, Comparison
+from bench.leaderboards.compare import Candidate
+from bench.leaderboards.compare import Comparison as Comparison
 from bench.leaderboards.compare import compare as compare_candidate
 from bench.paper.specs import Profile, get_table
 from bench.paper.tables import build_table as build_table_rows
 
-__all__ = [
-    "Adapter",
-    "CheckResult",
-    "Comparison",
-    "EvalResult",
-    "build_table",
-    "check_method",
-    "check_run",
-    "compare",
-    "evaluate",
-    "leaderboard",
-    "open_dataset",
-    "register",
-]
+# The public names are `bench.__all__`; the ones defined elsewhere are re-exported here (`X as X`).
 
 
 def _adapter(dataset: Adapter | str) -> Adapter:

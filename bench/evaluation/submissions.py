@@ -34,11 +34,12 @@ def evaluate_submission(
     Raises:
         SubmissionError: the dataset has no submission format, or the file is defective.
     """
+    flavour = flavour or adapter.default_flavour
     if adapter.submission_format == "av2-parquet":
         return evaluate_av2_submission(
             adapter,
             path,
-            flavour=flavour or adapter.default_flavour,
+            flavour=flavour,
             ks=AV2_KS if ks is None else ks,
             progress=progress,
             dac=dac,
@@ -48,7 +49,7 @@ def evaluate_submission(
         return evaluate_nuscenes_submission(
             adapter,
             path,
-            flavour=flavour or adapter.default_flavour,
+            flavour=flavour,
             ks=DEFAULT_KS if ks is None else ks,
             progress=progress,
             dac=dac,

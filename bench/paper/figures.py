@@ -43,7 +43,7 @@ from bench.paper.specs import (
     Variant,
     seed_stats,
 )
-from bench.paper.tables import read_csv, row_config, starts_with_header
+from bench.paper.tables import cell_difference, read_csv, row_config, starts_with_header
 
 if TYPE_CHECKING:
     from bench.core.typing import NDArrayAny
@@ -635,12 +635,10 @@ def compare_figure(computed: Sequence[dict[str, str]], golden: Sequence[dict[str
                 problems.append(f"{k} {col}: no such column in the {'computed' if col not in row else 'golden'} CSV")
                 continue
             a, b = row[col], gold[k][col]
-            if a == b:
-                continue
-            try:
-                diff = abs(float(a) - float(b))
-            except ValueError:
-                problems.append(f"{k} {col}: computed {a!r}, golden {b!r}")
+            diff, problem = cell_difference(f"{k} {col}", a, b)
+            if problem is not None:
+                problems.append(problem)
+            if diff is None:
                 continue
             if not diff <= tol:
                 problems.append(f"{k} {col}: computed {float(a):.4f}, golden {float(b):.4f} (tolerance {tol})")

@@ -384,6 +384,17 @@ def golden_spread_problems(golden: Sequence[dict[str, str]], spec: TableSpec) ->
     return problems
 
 
+def cell_difference(where: str, computed: str, golden: str) -> tuple[float | None, str | None]:
+    """|computed - golden| of one CSV cell, and the problem when the two differ but are not
+    both numbers (naming `where`, the row key and column); (None, None) for identical text."""
+    if computed == golden:
+        return None, None
+    try:
+        return abs(float(computed) - float(golden)), None
+    except ValueError:
+        return None, f"{where}: computed {computed!r}, golden {golden!r}"
+
+
 def _is_float(text: str) -> bool:
     try:
         float(text)
@@ -413,12 +424,10 @@ def compare_to_golden(
         learned = row["method"] in LEARNED
         for col, tol in spec.learned_tolerance if learned else spec.tolerance:
             a, b = row.get(col, ""), gold[k].get(col, "")
-            if a == b:
-                continue
-            try:
-                diff = abs(float(a) - float(b))
-            except ValueError:
-                problems.append(f"{k} {col}: computed {a!r}, golden {b!r}")
+            diff, problem = cell_difference(f"{k} {col}", a, b)
+            if problem is not None:
+                problems.append(problem)
+            if diff is None:
                 continue
             std = gold[k].get(f"{col}_std", "")
             if learned and tol and _is_float(std):
