@@ -1,6 +1,6 @@
 # Every push and pull request: .ci/run, the local CI entry point (the README's test command
-# `tox -e py`, then the main table with its tolerance test, `tox -e table_main`), then lint in
-# the same shared tox environment (no second install).
+# `tox -e py`, then lint and the docs site `tox -e lint`, then the main table with its
+# tolerance test `tox -e table_main`), all in one shared tox environment.
 name: ci
 on:
   push:
@@ -18,9 +18,7 @@ jobs:
           python-version: "3.11"
           cache: pip
           cache-dependency-path: pyproject.toml
-      - name: .ci/run (tox -e py, then tox -e table_main)
+      - name: .ci/run (tox -e py, tox -e lint with mkdocs build --strict, tox -e table_main)
         env:
           CI: "true"
         run: bash .ci/run
-      - name: tox -e lint (ruff, ruff format, mypy, import-linter)
-        run: .ci-venv/bin/tox -e lint
