@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.core.adapter import Adapter as Adapter
+from bench.core.compute import DEFAULT_COMPUTE, Compute, Precision
 from bench.core.errors import BenchError, MissingDataError, UnknownNameError
 from bench.core.metrics import DEFAULT_KS
 from bench.core.registry import LEARNED, METHODS
@@ -59,6 +60,8 @@ def evaluate(
     dac: DacMode = "auto",
     workers: int = 1,
     progress: bool = False,
+    device: str = "auto",
+    precision: Precision = "fp32",
 ) -> EvalResult:
     """Score `what` on `dataset`'s split (an adapter from `open_dataset`, or a dataset name for
     its embedded split) and return its `EvalResult` (`result.metrics["minADE_5"]`, metres).
@@ -75,6 +78,8 @@ def evaluate(
         dac: drivable-area compliance: `auto` when the split has maps, `on`, `off`.
         workers: processes reading the split (the numbers do not depend on it).
         progress: show a progress bar on stderr.
+        device: where a trained run's forward passes run (`auto`, `cpu`, `cuda`, `cuda:N`).
+        precision: their autocast dtype (`fp32`, `bf16`, `fp16`).
 
     Raises:
         UnknownNameError: `what` is neither a registered method nor an existing path.
@@ -110,7 +115,7 @@ def evaluate(
             seed=seed,
             ks=DEFAULT_KS if ks is None else ks,
             progress=progress,
-            method_options={"run_dir": path},
+            method_options={"run_dir": path, "device": device, "precision": precision},
             dac=dac,
             workers=workers,
         )
@@ -136,12 +141,13 @@ def build_table(
     store: Path | None = None,
     jobs: int = 1,
     progress: bool = False,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> list[dict[str, Any]]:
     """The rows of the paper table `name` (`main`, `wce`, `residuals`, `test`), computed as
     `trajset-bench table NAME` computes them: one dict per (row, dataset block), metric
     columns in metres and rates. Learned rows train through the run store `store` (default
-    the suite's cache) at `seeds` (default the table's), `jobs` at once; `dataroots` maps a
-    dataset to real data (default the embedded dataset)."""
+    the suite's cache) at `seeds` (default the table's), `jobs` at once, on `compute` (device,
+    scoring precision); `dataroots` maps a dataset to real data (default the embedded dataset)."""
     spec = get_table(name)
     roots = dict(dataroots or {})
     chosen = list(datasets or [*spec.default_datasets, *(d for d in roots if d not in spec.default_datasets)])
@@ -157,6 +163,7 @@ def build_table(
         store=store,
         jobs=jobs,
         progress=progress,
+        compute=compute,
     )
 
 
@@ -176,6 +183,7 @@ def compare(
     seeds: Sequence[int] | None = None,
     store: Path | None = None,
     label: str | None = None,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> Comparison:
     """Rank `what` among table `table`'s stored leaderboard rows, scored as the table's rows
     are: a registered method's name, a trained run's folder, or a submission file (with the
@@ -190,5 +198,5 @@ def compare(
     else:
         candidate = Candidate(submission=path, label=label)
     return compare_candidate(
-        spec, candidate, datasets=datasets, dataroots=dict(dataroots or {}), seeds=seeds, store=store
+        spec, candidate, datasets=datasets, dataroots=dict(dataroots or {}), seeds=seeds, store=store, compute=compute
     )

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Final, Literal, Union, get_args, get_origin, get_type_hints
 
+from bench.core.compute import Precision
 from bench.core.errors import DataFormatError
 from bench.core.registry import DATASETS, LEARNED
 from bench.core.validate import dumps_strict
@@ -34,7 +35,7 @@ SetMethod = Literal["greedy", "kmeans"]
 SetPool = Literal["uncovered", "all"]  # the greedy cover's candidates (bench.inputs.trajsets.SetPool)
 # Fields added after runs were first stored: a stored config.json without them reads with
 # their default (so earlier runs stay readable).
-LATER_FIELDS: Final = frozenset({"set_pool", "inputs", "shuffle_targets"})
+LATER_FIELDS: Final = frozenset({"set_pool", "inputs", "shuffle_targets", "precision"})
 OptimizerName = Literal["sgd", "adam"]
 OffroadReduction = Literal["sum", "mean"]
 InputsMode = Literal["cached", "streamed"]  # how training reads its inputs (TrainConfig.inputs)
@@ -185,6 +186,9 @@ class TrainConfig:
             permutation of the training items seeded by `seed`), so the model can learn no
             relation between a scene and its future. The deliberately broken method that the
             tolerance tests must catch (`tests/paper/test_table_main.py`).
+        precision: the autocast dtype of training's forward passes: `fp32` (none: the
+            bit-reproducible default), `bf16`, or `fp16` (with loss scaling on a GPU). Part
+            of the config, so a run store never serves a mixed-precision run for an fp32 one.
     """
 
     # Whether the method classifies over a trajectory set (`SetMethodConfig`): a test holds it
@@ -217,6 +221,7 @@ class TrainConfig:
     workers: Annotated[int, NON_NEGATIVE] = 0
     inputs: InputsMode = "cached"
     shuffle_targets: bool = False
+    precision: Precision = "fp32"
 
     def __post_init__(self) -> None:
         if type(self) is TrainConfig:

@@ -117,10 +117,13 @@ def feature_item(
 
 
 def model_batch(batch: dict[str, torch.Tensor], device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
-    """A collated batch of items on `device`, its `image` the float32 model input
-    (`normalise_images`, applied once to the whole batch after the uint8 images moved)."""
+    """A collated batch of items on `device` (non-blocking copies: from pinned memory when the
+    loader pins), its `image` the float32 model input (`normalise_images`, applied once to the
+    whole batch after the uint8 images moved), channels_last on a GPU."""
     out = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
     out["image"] = normalise_images(out["image"])
+    if torch.device(device).type == "cuda":
+        out["image"] = out["image"].contiguous(memory_format=torch.channels_last)
     return out
 
 

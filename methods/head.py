@@ -65,5 +65,5 @@ def decode_top_modes(
     diagnostics). Training's evaluation and a run used as a method both decode this way."""
     traj, probs = head.decode(outputs)
     top = torch.argsort(-probs, dim=1, stable=True)[:, : min(k, probs.shape[1])]
-    rows = torch.arange(probs.shape[0])[:, None]
+    rows = torch.arange(probs.shape[0], device=probs.device)[:, None]
     return traj[rows, top], probs[rows, top], head.diagnostics(outputs)

@@ -9,8 +9,10 @@ from typing import Any
 
 from bench.cli.options import (
     SEED,
+    add_compute_options,
     add_dataset_options,
     add_workers_option,
+    compute_of,
     dataroots,
     is_main_rank,
     open_adapter,
@@ -30,7 +32,8 @@ def cmd_eval_run(args: argparse.Namespace) -> int:
     """`eval --run`: score a finished run on its cached split (`bench.training.evaluate_run`)."""
     from bench.training import evaluate_run
 
-    metrics = evaluate_run(args.run, split=args.run_split, flavour=args.flavour or "paper").as_dict()
+    compute = compute_of(args)
+    metrics = evaluate_run(args.run, split=args.run_split, flavour=args.flavour or "paper", compute=compute).as_dict()
     if not is_main_rank():
         return 0
     if args.json:
@@ -71,6 +74,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from bench.evaluation.harness import evaluate_method
     from bench.evaluation.submissions import evaluate_submission
 
+    compute_of(args)  # a GPU asked for and not here fails first, whatever is scored
     if args.run is not None:
         if args.method is not None or args.submission is not None:
             raise BenchError("--run scores a trained run; do not combine it with --method or --submission")
@@ -179,4 +183,5 @@ def add_parser(sub: Any) -> None:
         "--run-split", default="val", choices=("val", "train"), help="with --run: which cached split (default val)"
     )
     ev.add_argument("--json", action="store_true", help="print one JSON object")
+    add_compute_options(ev, what="a trained run (--run) is scored")
     ev.set_defaults(func=cmd_eval)

@@ -8,7 +8,16 @@ import sys
 from pathlib import Path
 from typing import Any, Final
 
-from bench.cli.options import POSITIVE_INT, SEED, output, pairs, run_store_path, table_seeds
+from bench.cli.options import (
+    POSITIVE_INT,
+    SEED,
+    add_compute_options,
+    compute_of,
+    output,
+    pairs,
+    run_store_path,
+    table_seeds,
+)
 from bench.core.errors import BenchError, OutputError
 from bench.core.outputs import check_output_file, read_marker
 
@@ -80,6 +89,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         resamples=args.resamples,
         bootstrap_seed=args.bootstrap_seed,
         progress=sys.stderr.isatty(),
+        compute=compute_of(args),
     )
     for line in comparison.notes:
         print(f"compare: {line}", file=sys.stderr)
@@ -301,6 +311,7 @@ def add_parser(sub: Any) -> None:
         "--resamples", type=POSITIVE_INT, default=1000, help="bootstrap resamples for the 95%% intervals (default 1000)"
     )
     cmp.add_argument("--bootstrap-seed", type=SEED, default=0, help="seed of the bootstrap's redraws (default 0)")
+    add_compute_options(cmp, what="a learned candidate trains and is scored")
     cmp.set_defaults(func=cmd_compare)
 
     lb = sub.add_parser("leaderboard", help="build or show the stored leaderboards (results/leaderboards/)")

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from bench.core.adapter import Adapter
+from bench.core.compute import DEVICE_PATTERN, PRECISIONS, Compute
 from bench.core.drivable import GT_COMPLIANCE_WARN_BELOW
 from bench.core.errors import BenchError
 from bench.core.outputs import (
@@ -280,3 +281,39 @@ def config_override(text: str) -> tuple[str, Any]:
         return field, json.loads(value)
     except ValueError:
         return field, value
+
+
+def device_name(text: str) -> str:
+    """`--device`: auto, cpu, cuda or cuda:N (checked against the machine when it is used)."""
+    if not DEVICE_PATTERN.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"expected auto, cpu, cuda or cuda:N, got {text!r}")
+    return text
+
+
+def add_compute_options(p: argparse.ArgumentParser, *, what: str) -> None:
+    """Add `--device` and `--precision` to `p`; `what` says what runs there (in the help)."""
+    p.add_argument(
+        "--device",
+        type=device_name,
+        default="auto",
+        metavar="auto|cpu|cuda[:N]",
+        help=f"where {what} (default auto: this rank's GPU when CUDA is available, else the CPU)",
+    )
+    p.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default="fp32",
+        help=f"autocast dtype of {what}'s forward passes (default fp32, bit-reproducible on the CPU; "
+        "bf16 or fp16: mixed precision)",
+    )
+
+
+def compute_of(args: argparse.Namespace) -> Compute:
+    """The `Compute` that `--device` and `--precision` name; a GPU asked for by name is
+    checked against this machine before any work (one line when there is none)."""
+    compute = Compute(args.device, args.precision)
+    if compute.device.startswith("cuda"):
+        from bench.training.device import resolve_device  # torch, loaded only for a GPU
+
+        resolve_device(compute.device)
+    return compute

@@ -15,7 +15,9 @@ from bench.cli.options import (
     AUTO_JOBS,
     EXIT_NOT_REPRODUCED,
     SEED,
+    add_compute_options,
     add_workers_option,
+    compute_of,
     config_override,
     jobs,
     output,
@@ -124,6 +126,7 @@ def cmd_figure(args: argparse.Namespace) -> int:
         dataroot=root,
         split=split,
         jobs=args.jobs,
+        compute=compute_of(args),
     )
     csv_path, png_path = write_figure(result, out)
     if spec.kind != "sets":  # the sets' long form is thousands of lines
@@ -307,6 +310,7 @@ def cmd_table(args: argparse.Namespace) -> int:
         workers=args.workers,
         overrides=args.override,
         jobs=args.jobs,
+        compute=compute_of(args),
     )
     text, cells = write_table_files(spec, paths, rows, args.profile, real)
     sys.stdout.write(text)
@@ -416,4 +420,5 @@ def add_parser(sub: Any) -> None:
         f"per CPU, at most {AUTO_JOBS}; for the CPU profiles, keep 1 on one GPU); the numbers agree with "
         "--jobs 1 to rounding (bit for bit on the machines measured)",
     )
+    add_compute_options(table, what="the learned rows train and are scored")
     table.set_defaults(func=cmd_table)

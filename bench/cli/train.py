@@ -6,7 +6,17 @@ import argparse
 from pathlib import Path
 from typing import Any, get_args
 
-from bench.cli.options import FRACTION, POSITIVE_INT, SEED, is_main_rank, loader_workers, output, run_name
+from bench.cli.options import (
+    FRACTION,
+    POSITIVE_INT,
+    SEED,
+    add_compute_options,
+    compute_of,
+    is_main_rank,
+    loader_workers,
+    output,
+    run_name,
+)
 from bench.core.outputs import (
     default_output,
 )
@@ -29,9 +39,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         backbone_weights=args.backbone_weights,
         train_fraction=args.train_fraction,
         inputs=args.inputs,
+        precision=args.precision,
     )
     out = output(args.out, "train") if args.out is not None else default_output("train") / run_name(config)
-    summary = train_run(config, out, dataroot=args.dataroot, resume=args.resume, progress=not args.json)
+    device = compute_of(args).device
+    summary = train_run(config, out, dataroot=args.dataroot, resume=args.resume, progress=not args.json, device=device)
     if not is_main_rank():
         return 0
     print(
@@ -89,4 +101,5 @@ def add_parser(sub: Any) -> None:
         "for the CPU configs)",
     )
     tr.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_compute_options(tr, what="the run trains")
     tr.set_defaults(func=cmd_train)

@@ -28,6 +28,7 @@ from bench.core.bootstrap import (
     paired_difference,
     percentile_interval,
 )
+from bench.core.compute import DEFAULT_COMPUTE, Compute
 from bench.core.errors import BenchError, DataFormatError, UnknownNameError
 from bench.core.jsonio import json_kind
 from bench.core.typing import NDArrayFloat
@@ -139,8 +140,10 @@ def method_rows(
     seeds: Sequence[int] | None,
     store: Path | None,
     progress: bool,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> Scored:
-    """A registered method's rows on each dataset block, computed as the table's rows are."""
+    """A registered method's rows on each dataset block, computed as the table's rows are
+    (a learned one trained and scored on `compute`)."""
     from bench.core.registry import LEARNED, METHODS
     from bench.paper.tables import build_table
 
@@ -164,7 +167,9 @@ def method_rows(
     row = Row(candidate.label or name, name, params)
     if name in LEARNED:
         row = Row(row.label, name, params, _set_param(row_config(row, datasets[0])))
-    records = build_table(spec, datasets, dataroots, splits, seeds=seeds, store=store, progress=progress, rows=[row])
+    records = build_table(
+        spec, datasets, dataroots, splits, seeds=seeds, store=store, progress=progress, rows=[row], compute=compute
+    )
     return _as_rows(spec, records, f"compare --method {name}")
 
 
@@ -184,8 +189,9 @@ def _run_dataroot(meta: dict[str, Any], path: Path) -> str | None:
     return None if root.parent == default_dataroot().resolve() else str(root)
 
 
-def run_rows(spec: TableSpec, run: Path) -> Scored:
-    """A finished run's row, scored on its validation split under the table's flavour and ks."""
+def run_rows(spec: TableSpec, run: Path, compute: Compute = DEFAULT_COMPUTE) -> Scored:
+    """A finished run's row, scored on its validation split under the table's flavour and ks,
+    on `compute`."""
     from bench.core.jsonio import read_json_object
     from bench.datasets import data_id, open_dataset
     from bench.training import evaluate_run
@@ -207,7 +213,7 @@ def run_rows(spec: TableSpec, run: Path) -> Scored:
         raise BenchError(
             f"the validation data this run records cannot be opened: {exc.one_line()}", path=run_dir.meta
         ) from exc
-    result = evaluate_run(run_dir.root, flavour=spec.flavour, ks=spec.ks)
+    result = evaluate_run(run_dir.root, flavour=spec.flavour, ks=spec.ks, compute=compute)
     label = Row(run_dir.root.name, config.method, set_param=_set_param(config))
     record = base_record(spec, label, adapter, root, (config.seed,), data_id(adapter, root))
     record.update(seed_means(spec, [result.metrics]), samples=result.samples)
@@ -571,20 +577,23 @@ def score_candidate(
     seeds: Sequence[int] | None = None,
     store: Path | None = None,
     progress: bool = False,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> Scored:
     """The candidate's rows under `spec`'s protocol: a method on `datasets` (default the
     table's, plus any dataset `dataroots` names), a run on its own validation split, a
-    submission on the one dataset `datasets` names."""
+    submission on the one dataset `datasets` names; learned models on `compute`."""
     if candidate.method is not None:
         chosen = datasets or [*spec.default_datasets, *(d for d in dataroots if d not in spec.default_datasets)]
         unused = sorted((set(dataroots) | set(splits)) - set(chosen))
         if unused:
             raise BenchError(f"--dataroot/--split name {', '.join(unused)}, which --datasets leaves out")
-        return method_rows(spec, candidate, chosen, dataroots, splits, seeds=seeds, store=store, progress=progress)
+        return method_rows(
+            spec, candidate, chosen, dataroots, splits, seeds=seeds, store=store, progress=progress, compute=compute
+        )
     if candidate.run is not None:
         if datasets or dataroots or splits:
             raise BenchError("--run is scored on its own validation split; drop --datasets, --dataroot and --split")
-        return run_rows(spec, candidate.run)
+        return run_rows(spec, candidate.run, compute)
     if candidate.submission is None:
         raise BenchError("compare needs a method, a run or a submission")
     if not datasets or len(datasets) != 1:
@@ -608,11 +617,13 @@ def compare(
     resamples: int = DEFAULT_RESAMPLES,
     bootstrap_seed: int = DEFAULT_SEED,
     progress: bool = False,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> Comparison:
     """Score `candidate` as `spec`'s rows are scored (`score_candidate`) and rank it among the
     stored leaderboard's rows (`board_path`, default the stored one), with 95% bootstrap
     intervals, paired differences and ties (`with_uncertainty`, `resamples` redraws seeded by
-    `bootstrap_seed`). The leaderboard and its per-sample errors are read and checked first."""
+    `bootstrap_seed`); learned models train and are scored on `compute`. The leaderboard and
+    its per-sample errors are read and checked first."""
     board_path = board_path or leaderboard_path(spec)
     board = read(board_path, spec)
     stored, note = stored_errors(board_path, spec)
@@ -625,6 +636,7 @@ def compare(
         seeds=seeds,
         store=store,
         progress=progress,
+        compute=compute,
     )
     ranking = with_uncertainty(
         spec, rank(spec, board, mine.rows), stored, mine.errors, resamples=resamples, seed=bootstrap_seed

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
+from bench.core.compute import DEFAULT_COMPUTE, Compute
 from bench.core.errors import DataFormatError, MissingDataError, OutputError
 from bench.core.outputs import check_not_dataroot, check_output_file, read_marker
 from bench.core.png import is_suite_png
@@ -52,15 +53,17 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class FigureData:
-    """The data a figure is computed on.
+    """The data a figure is computed on, and where its runs train and are scored.
 
     Attributes:
         dataroot: the dataset folder, or None for the embedded dataset.
         data_id: `bench.datasets.data_id` of the split the figure scores (or draws from).
+        compute: the device (and scoring precision and batch) of its runs.
     """
 
     dataroot: str | None
     data_id: str
+    compute: Compute = DEFAULT_COMPUTE
 
     @property
     def kind(self) -> str:
@@ -119,10 +122,11 @@ def measure(
     store: Path | None = None,
     progress: bool = False,
     dataroot: str | None = None,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> list[Measurement]:
     """Train (or find in the run store) every (variant, grid point, seed) of `spec` on
     `dataroot` (None: the embedded dataset) and score it on the spec's split
-    (`bench.training.evaluate_run`, paper flavour)."""
+    (`bench.training.evaluate_run`, paper flavour), on `compute`."""
     from bench.training import evaluate_run
     from bench.training.store import config_hash, ensure_run, run_key
 
@@ -131,8 +135,8 @@ def measure(
         for point in grid_points(spec):
             for seed in seeds:
                 config = figure_config(spec, variant, point, seed)
-                run_dir = ensure_run(config, dataroot, store=store, progress=progress)
-                metrics = evaluate_run(run_dir, split="val").as_dict()  # the cache of the run's val_split
+                run_dir = ensure_run(config, dataroot, store=store, progress=progress, device=compute.device)
+                metrics = evaluate_run(run_dir, split="val", compute=compute).as_dict()  # the run's val_split
                 out.append(
                     Measurement(
                         variant, point, seed, config, run_dir, metrics, config_hash(config), run_key(config, dataroot)
@@ -189,7 +193,7 @@ def _measured(
     spec: FigureSpec, seeds: Sequence[int], store: Path | None, progress: bool, data: FigureData
 ) -> list[list[Measurement]]:
     """The spec's measurements on `data`, grouped by (variant, grid point) over seeds."""
-    return _groups(measure(spec, seeds, store=store, progress=progress, dataroot=data.dataroot))
+    return _groups(measure(spec, seeds, store=store, progress=progress, dataroot=data.dataroot, compute=data.compute))
 
 
 def _identity(spec: FigureSpec, label: str) -> dict[str, Any]:
@@ -313,9 +317,9 @@ class Predictions:
     cache_dir: Path
 
 
-def predictions(run_dir: Path, split: str = "val") -> Predictions:
+def predictions(run_dir: Path, split: str = "val", compute: Compute = DEFAULT_COMPUTE) -> Predictions:
     """Decode a finished run's top-10 modes on its `split` cache (the role, `val` or `train`,
-    whatever the split's name) and test each on the map."""
+    whatever the split's name), on `compute`, and test each on the map."""
     from bench.core.geometry import agent_to_global
     from bench.core.scoring import offroad_matrix
     from bench.datasets import open_dataset
@@ -325,7 +329,7 @@ def predictions(run_dir: Path, split: str = "val") -> Predictions:
     _config, head, trunk, meta = load_trained(run_dir)
     cache_dir = run_dir / "features" / split
     cache = FeatureCache(cache_dir)
-    part = predict_cache(head, trunk, cache_dir, np.arange(len(cache)), verified=True)  # FeatureCache did
+    part = predict_cache(head, trunk, cache_dir, np.arange(len(cache)), compute, verified=True)  # FeatureCache did
     poses = np.asarray(cache.poses)
     world = np.stack([agent_to_global(t, p[:2], float(p[2])) for t, p in zip(part["trajectories"], poses, strict=True)])
     adapter = open_dataset(meta["dataset"], meta["dataroot"], meta[f"{split}_split"])
@@ -353,8 +357,8 @@ def build_qualitative(
     from bench.paper.drawing import plot_qualitative
 
     field_name = spec.grid[0][0]
-    group = list(measure(spec, seeds[:1], store=store, progress=progress, dataroot=data.dataroot))
-    preds = [predictions(m.run_dir, "val") for m in group]  # the run's cache of its val_split, spec.split
+    group = list(measure(spec, seeds[:1], store=store, progress=progress, dataroot=data.dataroot, compute=data.compute))
+    preds = [predictions(m.run_dir, "val", data.compute) for m in group]  # the run's cache of its val_split, spec.split
     dac = [per_sample_dac(p.offroad, p.probabilities, spec.top_k) for p in preds]
     index = pick_scene(dac)
     cache = FeatureCache(preds[0].cache_dir)
@@ -539,11 +543,12 @@ def build_figure(
     dataroot: str | None = None,
     split: str | None = None,
     jobs: int = 1,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> FigureResult:
     """Compute a figure: train what it needs through the run store (`store`, else the
     default), at `seeds` (default the spec's), on `dataset` / `dataroot` / `split` (default:
-    the spec's, on the embedded dataset; `figure_on`). The runs the store lacks train first,
-    `jobs` at once (`bench.training.store.ensure_runs`)."""
+    the spec's, on the embedded dataset; `figure_on`), training and scoring on `compute`.
+    The runs the store lacks train first, `jobs` at once (`bench.training.store.ensure_runs`)."""
     from bench.datasets import data_id, open_dataset
     from bench.training.store import ensure_runs
 
@@ -551,7 +556,7 @@ def build_figure(
     if not chosen:
         raise ValueError(f"{spec.name}: no seeds to train")
     spec = figure_on(spec, dataset, dataroot, split)
-    data = FigureData(dataroot, data_id(open_dataset(spec.dataset, dataroot, spec.split), dataroot))
+    data = FigureData(dataroot, data_id(open_dataset(spec.dataset, dataroot, spec.split), dataroot), compute)
     if spec.kind != "sets":  # the sets figure trains nothing; the qualitative one its first seed
         trained = chosen[:1] if spec.kind == "qualitative" else chosen
         pending = [
@@ -560,7 +565,7 @@ def build_figure(
             for point in grid_points(spec)
             for seed in trained
         ]
-        ensure_runs(pending, store=store, jobs=jobs, progress=progress)
+        ensure_runs(pending, store=store, jobs=jobs, progress=progress, device=compute.device)
     return BUILDERS[spec.kind](spec, chosen, store, progress, data)
 
 

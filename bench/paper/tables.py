@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Final
 
 from bench.core.adapter import Adapter
 from bench.core.atomic import write_text_atomic
+from bench.core.compute import DEFAULT_COMPUTE, Compute
 from bench.core.errors import BenchError, DataFormatError, MissingDataError, OutputError, UnknownNameError
 from bench.core.outputs import check_not_dataroot, check_output_file, read_marker
 from bench.core.unit_write import text_file, write_unit
@@ -119,6 +120,7 @@ def build_table(
     workers: int = 1,
     overrides: Sequence[tuple[str, Any]] = (),
     jobs: int = 1,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> list[dict[str, Any]]:
     """Compute every row of `spec` (or just `rows`) on each dataset; one dict per (row,
     dataset). Learned rows train through the run store (`bench.training.store.ensure_run`), once per
@@ -126,7 +128,9 @@ def build_table(
     reports each metric's mean over them with its std, min and max (`metric_columns`).
     Baseline rows read their split with `workers` processes (the numbers do not depend on it);
     `overrides` (config field, value) apply to every learned row's config (`row_config`).
-    The runs the store lacks train first, `jobs` at once (`bench.training.store.ensure_runs`)."""
+    The runs the store lacks train first, `jobs` at once (`bench.training.store.ensure_runs`);
+    training and the learned rows' scoring run on `compute` (device; precision and batch of
+    the scoring forward passes)."""
     from bench.core.registry import LEARNED
     from bench.datasets import data_id, open_dataset
     from bench.evaluation.harness import evaluate_method
@@ -159,7 +163,7 @@ def build_table(
         if row.method in LEARNED
         for s in chosen
     ]
-    ensure_runs(pending, store=store, jobs=jobs, progress=progress)
+    ensure_runs(pending, store=store, jobs=jobs, progress=progress, device=compute.device)
     out = []
     for _name, root, adapter in adapters:
         identity = data_id(adapter, root)
@@ -168,7 +172,9 @@ def build_table(
             per_seed = []
             for s in chosen:
                 if row.method in LEARNED:
-                    metrics = _learned_metrics(spec, row, adapter, root, profile, s, store, progress, overrides)
+                    metrics = _learned_metrics(
+                        spec, row, adapter, root, profile, s, store, progress, overrides, compute
+                    )
                 else:
                     result = evaluate_method(
                         adapter,
@@ -259,14 +265,15 @@ def _learned_metrics(
     store: Path | None,
     progress: bool,
     overrides: Sequence[tuple[str, Any]] = (),
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> dict[str, Any]:
-    """Train (or find) the row's run and score it on the block's split."""
+    """Train (or find) the row's run and score it on the block's split, on `compute`."""
     from bench.training import evaluate_run
     from bench.training.store import config_hash, ensure_run, run_key
 
     config = learned_config(row, adapter, profile, seed, overrides)
-    run_dir = ensure_run(config, root, store=store, progress=progress)
-    result = evaluate_run(run_dir, flavour=spec.flavour, ks=spec.ks)
+    run_dir = ensure_run(config, root, store=store, progress=progress, device=compute.device)
+    result = evaluate_run(run_dir, flavour=spec.flavour, ks=spec.ks, compute=compute)
     metrics = result.as_dict()
     metrics.update(config_hash=config_hash(config), run_key=run_key(config, root), **{PER_SAMPLE: result.per_sample})
     return metrics

@@ -1,4 +1,5 @@
-"""This process's place in a torchrun job: rank, world size, its device, and who prints.
+"""This process's place in a torchrun job: rank, world size, and who prints (its device is
+`bench.training.device`).
 
 Without torchrun (no `WORLD_SIZE`, or 1) the job is one process, rank 0, and every call
 here is a no-op; under torchrun every rank joins one process group (nccl on GPUs, gloo on
@@ -33,23 +34,16 @@ class Distributed:
             dist.barrier()
 
 
-def init_distributed() -> Distributed:
-    """Join the torchrun job described by the environment, if any."""
+def init_distributed(device: str = "auto") -> Distributed:
+    """Join the torchrun job described by the environment, if any: over nccl when this rank
+    runs on a GPU (`device` is not `cpu` and CUDA is available), else over gloo."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
         return Distributed()
     if not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if torch.cuda.is_available() else "gloo")
+        on_gpu = device != "cpu" and torch.cuda.is_available()
+        dist.init_process_group(backend="nccl" if on_gpu else "gloo")
     return Distributed(rank=dist.get_rank(), world=dist.get_world_size())
-
-
-def rank_device() -> torch.device:
-    """This rank's GPU when there is one (LOCAL_RANK under torchrun), else the CPU."""
-    if not torch.cuda.is_available():
-        return torch.device("cpu")
-    index = int(os.environ.get("LOCAL_RANK", "0"))
-    torch.cuda.set_device(index)
-    return torch.device("cuda", index)
 
 
 def log_main(msg: str, ddp: Distributed) -> None:

@@ -21,6 +21,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader
 
 from bench.core.atomic import write_text_atomic
+from bench.core.compute import DEFAULT_COMPUTE, Compute
 from bench.core.errors import BenchError, DataFormatError
 from bench.core.geometry import agent_to_global
 from bench.core.metrics import DEFAULT_KS
@@ -29,10 +30,12 @@ from bench.core.typing import NDArrayAny
 from bench.core.validate import dumps_strict
 from bench.datasets import open_dataset
 from bench.inputs.feature_cache import FeatureCache
+from bench.training.device import autocast, resolve_device
 from bench.training.distributed import init_distributed
+from bench.training.model import place_model
 from bench.training.prepare import repair_features
 from bench.training.rundir import RunDir, load_trained, read_training_log
-from methods.data import CachedFeatures, normalise_images
+from methods.data import CachedFeatures, model_batch
 from methods.head import decode_top_modes
 from methods.trunk import Trunk
 
@@ -41,34 +44,54 @@ PREDICTION_KEYS = ("trajectories", "probabilities", "index")  # the rest of a pr
 
 @torch.no_grad()
 def predict_cache(
-    head: Any, trunk: Trunk, cache_dir: Path, indices: NDArrayAny, batch_size: int = 64, *, verified: bool = False
+    head: Any,
+    trunk: Trunk,
+    cache_dir: Path,
+    indices: NDArrayAny,
+    compute: Compute = DEFAULT_COMPUTE,
+    *,
+    verified: bool = False,
 ) -> dict[str, NDArrayAny]:
     """Top-10 agent-frame modes (metres), their probabilities, the sample indices and the
-    head's (N,) diagnostics for `indices` of a cache. `verified`: the caller has checked the
-    cache's content digests already, so they are not hashed again."""
+    head's (N,) diagnostics for `indices` of a cache, predicted on `compute`'s device at its
+    precision, `compute.batch_size` samples a forward pass (decoded in fp32). `verified`:
+    the caller has checked the cache's content digests already, so they are not hashed again."""
+    device = resolve_device(compute.device)
+    trunk = place_model(head, trunk, device)
     data = CachedFeatures(cache_dir, indices, verified=verified)
+    loader = DataLoader(data, batch_size=compute.batch_size, shuffle=False, pin_memory=device.type == "cuda")
     out: dict[str, list[NDArrayAny]] = {}
-    for batch in DataLoader(data, batch_size=batch_size, shuffle=False):
-        traj, probs, diagnostics = decode_top_modes(head, trunk(normalise_images(batch["image"]), batch["state"]))
+    for cpu_batch in loader:
+        batch = model_batch(cpu_batch, device)
+        with autocast(device, compute.precision):
+            outputs = trunk(batch["image"], batch["state"])
+        traj, probs, diagnostics = decode_top_modes(head, outputs.float())
         parts = {
-            "trajectories": traj.double().numpy(),
-            "probabilities": probs.double().numpy(),
-            "index": batch["index"].numpy(),
+            "trajectories": traj.double().cpu().numpy(),
+            "probabilities": probs.double().cpu().numpy(),
+            "index": cpu_batch["index"].numpy(),
         }
-        parts.update({k2: v.double().numpy() for k2, v in diagnostics.items()})
+        parts.update({k2: v.double().cpu().numpy() for k2, v in diagnostics.items()})
         for key, value in parts.items():
             out.setdefault(key, []).append(value)
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
 def evaluate_run(
-    run_dir: Path, *, split: str = "val", flavour: str = "paper", ks: Sequence[int] = DEFAULT_KS
+    run_dir: Path,
+    *,
+    split: str = "val",
+    flavour: str = "paper",
+    ks: Sequence[int] = DEFAULT_KS,
+    compute: Compute = DEFAULT_COMPUTE,
 ) -> EvalResult:
     """Metrics of a finished run on its cached `split` features: minADE_k, minFDE_k,
     MissRate_k_2 (k = `ks`), top5_mean_distance, DAC_k and DAC by mode rank where the split
-    has maps, and the head's diagnostics (MultiPath's residual norms). Rank 0 writes
-    `metrics_<split>.json` (the result's `as_dict()`) and the run's plots."""
-    ddp = init_distributed()
+    has maps, and the head's diagnostics (MultiPath's residual norms), its forward passes on
+    `compute` (device, precision, batch). Rank 0 writes `metrics_<split>.json` (the result's
+    `as_dict()`, with the device and precision) and the run's plots."""
+    ddp = init_distributed(compute.device)
+    resolve_device(compute.device)  # a GPU that is not here fails before any work
     run = RunDir(Path(run_dir))
     config, head, trunk, meta = load_trained(run.root)
     cache_dir = run.features(split)
@@ -83,7 +106,7 @@ def evaluate_run(
         )
     log = read_training_log(run.log)
     indices = np.arange(len(cache))[ddp.rank :: ddp.world]
-    part = predict_cache(head, trunk, cache_dir, indices, verified=True)  # by repair_features
+    part = predict_cache(head, trunk, cache_dir, indices, compute, verified=True)  # by repair_features
     if ddp.world > 1:
         gathered: list[Any] = [None] * ddp.world
         dist.all_gather_object(gathered, part)
@@ -121,6 +144,7 @@ def evaluate_run(
         details={
             "config": config.name,
             "set_size": None if head.trajectory_set is None else int(head.trajectory_set.shape[0]),
+            "precision": compute.precision,
         },
     )
     if ddp.main:

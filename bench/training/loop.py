@@ -7,7 +7,6 @@ DistributedSampler shard of each global batch (gloo on CPU, nccl on GPUs); rank 
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -22,7 +21,8 @@ from tqdm import tqdm
 
 from bench.core.errors import DataFormatError, MissingDataError
 from bench.core.validate import dumps_strict
-from bench.training.distributed import init_distributed, log_main, rank_device
+from bench.training.device import autocast, configure_training, prepare_model, resolve_device
+from bench.training.distributed import init_distributed, log_main
 from bench.training.model import build_model, describe_model
 from bench.training.prepare import plan_run, prepare_run, train_indices, training_datasets
 from bench.training.rundir import (
@@ -64,6 +64,7 @@ class _Training:
     device: torch.device
     ddp: Any
     progress: bool
+    scaler: torch.amp.GradScaler
 
 
 def _resume_state(training: _Training, plan: Any, run_dir: Path) -> tuple[int, list[dict[str, Any]]]:
@@ -143,17 +144,20 @@ def _train_epoch(
         batch = model_batch(cpu_batch, training.device)  # uint8 images moved, then normalised there
         if on_batch is not None:
             on_batch(epoch, b)
-        if phase == "pretrain":
-            outputs = model(batch["image"], torch.zeros_like(batch["state"]))
+        pretrain = phase == "pretrain"
+        with autocast(training.device, config.precision):  # the forward pass; losses in fp32 below
+            outputs = model(batch["image"], torch.zeros_like(batch["state"]) if pretrain else batch["state"])
+        outputs = outputs.float()
+        if pretrain:
             logits = outputs[:, : batch["onroad"].shape[1]]
             loss = offroad_bce(logits, batch["onroad"], config.offroad_reduction)
             parts = {"offroad": float(loss.detach())}
         else:
-            outputs = model(batch["image"], batch["state"])
             loss, parts = training.head.loss(outputs, batch, generator)
         optimizer.zero_grad(set_to_none=True)
-        loss.backward()  # type: ignore[no-untyped-call]
-        optimizer.step()
+        training.scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
+        training.scaler.step(optimizer)
+        training.scaler.update()
         n = batch["image"].shape[0] * ddp.world
         seen += n
         for k, v in {"loss": float(loss.detach()), **parts}.items():
@@ -212,22 +216,25 @@ def train_run(
     resume: bool = False,
     progress: bool = True,
     on_batch: BatchHook | None = None,
+    device: str = "auto",
 ) -> dict[str, Any]:
     """Train `config` into `run_dir`; `resume` continues from its last checkpoint; `on_batch`
-    is called with (epoch, batch index) before each step (None: nothing).
+    is called with (epoch, batch index) before each step (None: nothing). `device`: `auto`
+    (this rank's GPU when there is one, else the CPU), `cpu`, `cuda` or `cuda:N`; the
+    config's `precision` sets the forward passes' autocast dtype.
 
-    Returns a summary (epochs run, final loss, samples/s, weights origin).
+    Returns a summary (epochs run, final loss, samples/s, weights origin, device).
     """
-    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # cuBLAS needs it for deterministic kernels
-    ddp = init_distributed()
-    device = rank_device()
-    torch.use_deterministic_algorithms(True, warn_only=device.type != "cpu")
+    ddp = init_distributed(device)
+    compute_device = resolve_device(device)
+    configure_training(compute_device)
     run_dir = Path(run_dir)
     plan = plan_run(config, run_dir, dataroot, resume, ddp)
     with claimed_run_dir(run_dir, ddp):
         trajectory_set = prepare_run(config, run_dir, plan, ddp)
-        head, trunk = build_model(config, trajectory_set, plan.train.protocol.future_steps, device)
-        device_ids = [device.index] if device.type == "cuda" else None
+        head, trunk = build_model(config, trajectory_set, plan.train.protocol.future_steps, compute_device)
+        trunk = prepare_model(trunk, compute_device)
+        device_ids = [compute_device.index] if compute_device.type == "cuda" else None
         model: torch.nn.Module = DistributedDataParallel(trunk, device_ids=device_ids) if ddp.world > 1 else trunk
         datasets = training_datasets(config, run_dir, plan, trajectory_set)
         training = _Training(
@@ -238,9 +245,13 @@ def train_run(
             model,
             _optimizer(config, model.parameters()),
             datasets,
-            device,
+            compute_device,
             ddp,
             progress,
+            # fp16 gradients underflow without loss scaling; bf16 and fp32 need none
+            torch.amp.GradScaler(
+                compute_device.type, enabled=config.precision == "fp16" and compute_device.type == "cuda"
+            ),
         )
         start_epoch, history = _resume_state(training, plan, run_dir)
         _check_labels(config, datasets, trajectory_set)
@@ -270,4 +281,5 @@ def train_run(
         "samples_per_s": last.get("samples_per_s"),
         "weights_origin": trunk.weights_origin,
         "world": ddp.world,
+        "device": str(compute_device),
     }

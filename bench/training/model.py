@@ -9,6 +9,7 @@ import torch
 
 from bench.core.registry import get_learned
 from bench.inputs.trajsets import TrajectorySet
+from bench.training.device import prepare_model
 from methods.config import TrainConfig
 from methods.trunk import Trunk, trunk_config
 
@@ -38,3 +39,11 @@ def describe_model(config: TrainConfig, head: Any) -> str:
         f"config {config.name!r} ({config.method}, backbone {config.backbone}, hidden {config.hidden}, "
         f"{head.output_dim} outputs)"
     )
+
+
+def place_model(head: Any, trunk: Trunk, device: torch.device) -> Trunk:
+    """The trunk on `device` for inference (eval mode; channels_last on a GPU) and the head's
+    trajectory set moved beside it; returns the trunk."""
+    if getattr(head, "trajectory_set", None) is not None:
+        head.trajectory_set = head.trajectory_set.to(device)
+    return prepare_model(trunk, device).eval()

@@ -79,10 +79,15 @@ def is_complete(run_dir: Path) -> bool:
 
 
 def ensure_run(
-    config: TrainConfig, dataroot: str | Path | None = None, *, store: Path | None = None, progress: bool = False
+    config: TrainConfig,
+    dataroot: str | Path | None = None,
+    *,
+    store: Path | None = None,
+    progress: bool = False,
+    device: str = "auto",
 ) -> Path:
     """The folder of the complete run of `config` on `dataroot` (None: the embedded dataset),
-    trained now only when the store has none; an interrupted one is resumed."""
+    trained now (on `device`) only when the store has none; an interrupted one is resumed."""
     from bench.training import train_run
     from bench.training.rundir import RunDir
 
@@ -91,7 +96,7 @@ def ensure_run(
         return run_dir
     run = RunDir(run_dir)
     resume = run.checkpoint.is_file()
-    summary = train_run(config, run_dir, dataroot=dataroot, resume=resume, progress=progress)
+    summary = train_run(config, run_dir, dataroot=dataroot, resume=resume, progress=progress, device=device)
     if int(os.environ.get("RANK", "0")) == 0:
         from bench.inputs.feature_cache import read_cache_meta
 
@@ -106,17 +111,20 @@ def ensure_run(
             seed=config.seed,
             weights_origin=summary["weights_origin"],
             epochs=summary["epochs"],
+            device=summary["device"],
             **provenance(),
         )
         write_text_atomic(run.meta, dumps_strict(record, indent=1) + "\n")
     return run_dir
 
 
-def _train_in_worker(config: TrainConfig, dataroot: str | Path | None, store: Path | None, threads: int) -> str:
+def _train_in_worker(
+    config: TrainConfig, dataroot: str | Path | None, store: Path | None, threads: int, device: str
+) -> str:
     import torch
 
     torch.set_num_threads(threads)
-    return str(ensure_run(config, dataroot, store=store))
+    return str(ensure_run(config, dataroot, store=store, device=device))
 
 
 def ensure_runs(
@@ -125,8 +133,10 @@ def ensure_runs(
     store: Path | None = None,
     jobs: int = 1,
     progress: bool = False,
+    device: str = "auto",
 ) -> None:
-    """Train every run of `pending` (config, dataroot) that the store lacks, `jobs` at once.
+    """Train every run of `pending` (config, dataroot) that the store lacks, `jobs` at once,
+    on `device`.
 
     Each of the `jobs` processes (spawned, so no torch state is forked) trains on
     cpus // jobs intra-op threads; the runs are independent folders of the store, so they
@@ -138,7 +148,7 @@ def ensure_runs(
     missing = [job for folder, job in by_folder.items() if not is_complete(folder)]
     if jobs <= 1 or len(missing) <= 1:
         for config, dataroot in missing:
-            ensure_run(config, dataroot, store=store, progress=progress)
+            ensure_run(config, dataroot, store=store, progress=progress, device=device)
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -146,7 +156,7 @@ def ensure_runs(
     threads = max(1, len(os.sched_getaffinity(0)) // jobs)
     workers = min(jobs, len(missing))
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_train_in_worker, c, r, store, threads) for c, r in missing]
+        futures = [pool.submit(_train_in_worker, c, r, store, threads, device) for c, r in missing]
         try:
             for done, future in enumerate(as_completed(futures), 1):
                 path = Path(future.result())

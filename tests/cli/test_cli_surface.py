@@ -1,6 +1,8 @@
 """The CLI's surface: every command and each one's options, as `tests/data/cli_surface.txt`
 lists them. That file was written from the parser of 7b688af, before bench/cli/ was split
-into one module per command group, plus `--version`: the split changed no command or option."""
+into one module per command group, plus `--version`: the split changed no command or option.
+Options added since, each by the issue that asked for it: `--device` and `--precision` on
+train, eval, table and compare (issue 21)."""
 
 from __future__ import annotations
 

@@ -144,3 +144,18 @@ def test_streamed_inputs_train_the_cached_weights_and_resume(embedded_root, tmp_
     assert died.returncode == -9 and torch.load(killed / "checkpoint.pt", weights_only=True)["epoch"] == 0
     cli(["train", "--config", str(streamed), "--out", str(killed), "--resume"])
     assert same_weights(final_weights(b), final_weights(killed))
+
+
+@pytest.mark.skipif(
+    not torch.cuda.is_available() or torch.cuda.device_count() < 2, reason="needs 2 CUDA GPUs; this machine has fewer"
+)
+def test_torchrun_nccl_trains_on_two_gpus(embedded_root, tmp_path):
+    """DDP on GPUs: two ranks, one GPU each (LOCAL_RANK), joined over nccl; the run scores
+    within float noise of the same run scored on the CPU."""
+    cfg = config_file(tmp_path, "nccl", epochs=1)
+    out = tmp_path / "nccl"
+    torchrun(["train", "--config", str(cfg), "--out", str(out), "--device", "cuda"])
+    sharded = torchrun(["eval", "--run-dir", str(out), "--json", "--device", "cuda"]).stdout.splitlines()
+    gpu = next(json.loads(line) for line in sharded if line.startswith("{"))
+    cpu = json.loads(cli(["eval", "--run", str(out), "--json", "--device", "cpu"]).stdout)
+    assert abs(gpu["minADE_5"] - cpu["minADE_5"]) <= 1e-3
