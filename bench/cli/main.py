@@ -12,7 +12,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from bench.cli import data, evaluate, inputs, leaderboard, tables, train
+from bench.cli import cache, data, evaluate, inputs, leaderboard, tables, train
 from bench.cli.options import EXIT_USER_ERROR, OneLineParser
 from bench.core.errors import BenchError
 from bench.version import __version__
@@ -49,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     inputs.add_parser(sub)
     tables.add_parser(sub)
     leaderboard.add_parser(sub)
+    cache.add_parser(sub)
     return parser
 
 

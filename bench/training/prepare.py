@@ -13,22 +13,31 @@ datasets (`bench.datasets.open_dataset`).
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from adapters.synthetic.generate import GENERATOR_VERSION
 from bench.core.adapter import Adapter
 from bench.core.errors import BenchError, DataFormatError, MissingDataError
-from bench.core.jsonio import read_json_object
+from bench.core.jsonio import read_json_list, read_json_object
 from bench.core.outputs import check_output_dir
 from bench.core.registry import get_learned
 from bench.core.typing import NDArrayAny
-from bench.datasets import open_dataset
-from bench.inputs.feature_cache import FeatureCache, build_feature_cache
+from bench.datasets import data_id, open_dataset
+from bench.inputs.feature_cache import build_feature_cache
 from bench.inputs.raster import Rasterizer, get_raster_config
+from bench.inputs.shared_features import (
+    build_record,
+    ensure_shared_cache,
+    feature_key,
+    features_root,
+    intact,
+    onroad_rows,
+    write_view,
+)
 from bench.inputs.streamed import StreamedInputs
 from bench.inputs.trajsets import (
     TrajectorySet,
@@ -236,37 +245,69 @@ def prepare_run(config: TrainConfig, run_dir: Path, plan: RunPlan, ddp: Distribu
     return ts_opt
 
 
+def split_identity(adapter: Adapter) -> dict[str, Any]:
+    """What names a split's data for a shared feature cache: dataset, split, protocol, the
+    resolved dataroot, the scene ids (`bench.datasets.data_id`) and the embedded generator's
+    version (a regenerated embedded dataset at the same path is other data)."""
+    return {
+        "dataset": adapter.name,
+        "split": adapter.split,
+        "protocol": adapter.protocol.name,
+        "dataroot": str(Path(adapter.dataroot).expanduser().resolve()),
+        "scenes": data_id(adapter, adapter.dataroot),
+        "generator_version": GENERATOR_VERSION,
+    }
+
+
+def shared_features_folder(config: TrainConfig, adapter: Adapter, variant: str = "") -> Path:
+    """The shared feature cache of the split of `adapter` as a run of `config` reads it
+    (`bench.inputs.shared_features`): `$TRAJSET_BENCH_CACHE/features/<dataset>-<split><variant>-<key>`."""
+    raster = get_raster_config(config.raster, draw_agents=variant != "_maponly")
+    key = feature_key(split_identity(adapter), raster, adapter.protocol.future_steps)
+    return features_root() / f"{adapter.name}-{adapter.split}{variant}-{key}"
+
+
 def cache_features(
     config: TrainConfig, folder: Path, adapter: Adapter, trajectory_set: TrajectorySet | None, variant: str = ""
 ) -> None:
-    """Render the split of `adapter` into the feature cache `folder` as the run of `config`
-    reads it: its raster preset (agents drawn but for the `_maponly` variant), off-road
-    labels against `trajectory_set` where the split has maps."""
+    """Give the run of `config` its feature cache `folder` of the split of `adapter`: the
+    shared cache of its inputs (`shared_features_folder`; rendered with the config's raster
+    preset, agents drawn but for the `_maponly` variant, when no process has yet), and the
+    run's view over it with off-road labels against `trajectory_set` where the split has maps."""
     raster = get_raster_config(config.raster, draw_agents=variant != "_maponly")
     has_map = _require_first_sample(adapter).map_ref is not None
-    build_feature_cache(
-        adapter.samples(),
-        folder,
-        rasterizer=Rasterizer(raster, adapter.load_map),
-        drivable=adapter.drivable_raster if has_map else None,
-        trajectory_set=trajectory_set if has_map else None,
-        future_steps=adapter.protocol.future_steps,
-        provenance={"dataset": adapter.name, "split": adapter.split, "protocol": adapter.protocol.name},
-    )
+    shared = shared_features_folder(config, adapter, variant)
+
+    def build(out: Path) -> None:
+        build_feature_cache(
+            adapter.samples(),
+            out,
+            rasterizer=Rasterizer(raster, adapter.load_map),
+            future_steps=adapter.protocol.future_steps,
+            provenance={
+                "dataset": adapter.name,
+                "split": adapter.split,
+                "protocol": adapter.protocol.name,
+                "built": build_record(),
+            },
+        )
+
+    # a damaged view was noted already (intact_feature_cache); its shared cache then fails quietly
+    ensure_shared_cache(shared, build, note=not folder.exists())
+    if trajectory_set is not None and has_map:
+        keys = read_json_list(shared / "keys.json", str, what="feature-cache sample keys")
+        labels = onroad_rows(adapter.samples(), adapter.drivable_raster, trajectory_set.trajectories, keys)
+        write_view(folder, shared, labels=labels, set_meta=trajectory_set.metadata())
+    else:
+        write_view(folder, shared)
 
 
 def intact_feature_cache(folder: Path) -> bool:
     """Whether `folder` holds a complete feature cache that passes its checks (metadata,
-    sizes, content digests). A damaged one is noticed on one line and counts as absent: the
-    caller rebuilds it, so no number is computed from it."""
-    if not folder.exists():  # written whole (atomic_dir): a folder there is complete or damaged
-        return False
-    try:
-        FeatureCache(folder)
-    except BenchError as exc:
-        print(f"trajset-bench: note: {exc.one_line()}; rebuilding the feature cache", file=sys.stderr)
-        return False
-    return True
+    sizes, content digests; through a view's links, its shared cache's too). A damaged one is
+    noticed on one line and counts as absent: the caller rebuilds it, so no number is
+    computed from it."""
+    return intact(folder, note=True)
 
 
 def repair_features(run_dir: Path, split: str) -> None:

@@ -3,7 +3,9 @@
 - A parsed-sample cache or a run's feature cache that was changed after it was written
   (a shifted column, NaN written into the futures), or whose metadata lacks a key, has one of
   the wrong type or is not UTF-8, is never read: the command says so on one line, reads the
-  split again (or rebuilds the features), and prints the numbers of the intact data.
+  split again (or rebuilds the features), and prints the numbers of the intact data. A run
+  whose shared feature cache was removed (`cache gc`) rebuilds it; a run from before shared
+  caches reads its own copy.
 - A writer killed with SIGKILL leaves temporaries that the next writer removes; a live
   writer's are kept. Killed at several points of a cache write, a rerun gives the same
   numbers and leaves no temporary.
@@ -155,6 +157,40 @@ def test_a_changed_feature_cache_is_rebuilt_before_a_run_is_scored(embedded_root
     notes = again.err.strip().splitlines()
     assert len(notes) == 1 and notes[0].startswith(NOTE) and "rasters.u8 does not match" in notes[0]
     assert cli(["eval", "--run", run, "--json"]).err == ""  # rebuilt: intact now
+
+
+def test_a_run_whose_shared_features_were_removed_rebuilds_them_and_an_old_run_reads_its_own(
+    embedded_root, tmp_path, cli
+):
+    import shutil
+
+    from bench.training import train_run
+    from methods.config import make_config
+
+    config = make_config("mtp", name="shared", raster="tiny", hidden=64, epochs=1, mtp_modes=3)
+    run = tmp_path / "run"
+    train_run(config, run, progress=False)
+    reference = cli(["eval", "--run", run, "--json"])
+    assert_success(reference)
+    view = run / "features" / "val"
+    shared = (view / "rasters.u8").resolve().parent
+    assert shared != view.resolve()
+    shutil.rmtree(shared)  # as `cache gc` leaves it
+    again = cli(["eval", "--run", run, "--json"])
+    assert_success(again)
+    assert _numbers(again.out) == _numbers(reference.out) and shared.is_dir()
+    notes = again.err.strip().splitlines()
+    assert len(notes) == 1 and notes[0].startswith(NOTE) and "rasters.u8 has missing bytes" in notes[0]
+    # a run from before shared caches holds its own copy: it is read as it is, nothing rebuilt
+    own = tmp_path / "own"
+    shutil.copytree(view, own)  # the links' contents copied
+    shutil.rmtree(view)
+    own.rename(view)
+    assert not (view / "rasters.u8").is_symlink()
+    old = cli(["eval", "--run", run, "--json"])
+    assert_success(old)
+    assert _numbers(old.out) == _numbers(reference.out) and old.err == ""
+    assert not (view / "rasters.u8").is_symlink()
 
 
 def _dead_pid() -> int:
