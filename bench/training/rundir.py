@@ -6,7 +6,10 @@ A run folder holds the suite's marker (`bench.core.outputs`, kind `run`) and:
 - `config.json`: the run's `TrainConfig`;
 - `run.json`: dataset, dataroot, splits, protocol (and, from the run store, provenance);
 - `set.npz`: the trajectory set (CoverNet, MultiPath);
-- `features/<split>[_maponly]/`: the feature caches (`bench.inputs.feature_cache`);
+- `features/<split>[_maponly]/`: the feature caches (`bench.inputs.feature_cache`): views
+  linking to the shared cache of the split's inputs, with the run's own off-road labels
+  (`bench.inputs.shared_features`); a run from before shared caches holds whole copies,
+  which read the same;
 - `checkpoint.pt`: after every epoch, written atomically; `final.pt`: the final weights;
 - `log.jsonl`: one record per epoch, rewritten from the checkpointed history;
 - after evaluation, `metrics_<split>.json` and `plots/` (`bench.paper.drawing`).
@@ -88,7 +91,8 @@ class RunDir:
         return self.root / LOG_JSONL
 
     def features(self, split: str, variant: str = "") -> Path:
-        """`features/<split><variant>/`, a feature cache (`variant` `_maponly`: drawn without agents)."""
+        """`features/<split><variant>/`, a feature cache (`variant` `_maponly`: drawn without
+        agents): a view over the shared cache of its inputs (`bench.inputs.shared_features`)."""
         return self.root / FEATURES_DIR / f"{split}{variant}"
 
     def metrics(self, split: str) -> Path:
