@@ -36,6 +36,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict
+from functools import cache
 from pathlib import Path
 from typing import Any, Final
 
@@ -75,6 +76,7 @@ def features_root() -> Path:
     return Path(os.environ.get(CACHE_ENV, Path.home() / ".cache" / "trajset-bench")) / "features"
 
 
+@cache
 def inputs_code_version() -> str:
     """16 hex digits of SHA-256 over the Python sources of `INPUT_SOURCES`, in a fixed order."""
     digest = hashlib.sha256()
