@@ -254,6 +254,7 @@ def cmd_gc(args: argparse.Namespace) -> int:
         elif not args.dry_run:
             shutil.rmtree(path)
         removed.append(e)
+    _remove_orphan_locks(now, args)
     freed = sum(e.bytes for e in removed)
     verb = "would remove" if args.dry_run else "removed"
     if args.json:
@@ -271,6 +272,21 @@ def cmd_gc(args: argparse.Namespace) -> int:
         print(f"left alone (not created by trajset-bench): {e.path}")
     print(f"{verb} {len(removed)} folder(s), {human(freed)}")
     return 0
+
+
+def _remove_orphan_locks(now: float, args: argparse.Namespace) -> None:
+    """Remove the lock files (empty) of shared caches that are gone, unused as long and not
+    held: what a killed first build or an earlier `gc` leaves."""
+    root = features_root()
+    if args.dry_run or not root.is_dir():
+        return
+    for lock in root.glob("*.lock"):
+        folder = lock.with_name(lock.name[: -len(".lock")])
+        if folder.exists() or (now - _mtime(lock)) / DAY_S < args.older_than:
+            continue
+        with _free_lock(folder) as free:
+            if free:
+                lock.unlink(missing_ok=True)
 
 
 def _store_dir() -> Path:

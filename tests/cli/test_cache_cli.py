@@ -82,6 +82,7 @@ def test_gc_removes_only_the_old_and_only_the_suites(store, cli_json):
     assert sorted(e["path"] for e in full["removed"]) == sorted([str(used), str(runs / "r1")])
     assert sorted(full["not_ours"]) == sorted([str(mine), str(runs / "elsewhere")])
     assert (mine / "notes.txt").read_text() == "a user's file" and (runs / "elsewhere").is_dir()
+    assert sorted(p.name for p in used.parent.iterdir()) == ["mine"]  # the removed caches' locks too
 
 
 @pytest.fixture
