@@ -14,6 +14,7 @@ imputed as 4.5 m x 2.0 m.
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -237,7 +238,7 @@ class Argoverse1Adapter(DatasetAdapter):
 
     name = "argoverse1"
     splits = ("train", "val", "test_obs", "sample")
-    pool_chunk_scenes = BATCH_FILES  # a `--workers` task is one batch
+    pool_chunk_scenes = 4 * BATCH_FILES  # a `--workers` task: a few batches, to amortise its round trip
     submission_format = None
     default_flavour = "paper"
     embedded = True
@@ -287,7 +288,15 @@ class Argoverse1Adapter(DatasetAdapter):
 
     def scene_ids(self) -> list[str]:
         """CSV stems of the split's data folder: numeric names in numeric order, then any others by name."""
-        stems = [p.stem for p in self._data_dir().glob("*.csv")]
+        # one scandir, no Path per file: Path.glob and .stem took 0.15 s on 40,000 files, a
+        # serial step ahead of a `--workers` pool; the names `glob("*.csv")` gives, stemmed as
+        # `Path.stem` does (".csv" alone has no suffix)
+        try:
+            with os.scandir(self._data_dir()) as entries:
+                names = [e.name for e in entries if e.name.endswith(".csv")]
+        except (FileNotFoundError, NotADirectoryError, PermissionError):
+            names = []
+        stems = [n if n == ".csv" else n[:-4] for n in names]
         return sorted(stems, key=lambda s: (0, int(s), s) if s.isdigit() else (1, 0, s))
 
     @property

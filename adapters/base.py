@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import abc
 import functools
+import itertools
 import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Final
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from bench.core.errors import BenchError, MissingDataError, UnknownNameError
 from bench.core.processes import check_process_count
 from bench.core.protocols import Protocol
 from bench.core.schema import MapGeometry, MapRef, Sample
-from bench.core.typing import NDArrayAny, NDArrayInt
+from bench.core.typing import NDArrayAny
 
 MAX_CACHED_RASTERS = 4
 
@@ -269,17 +270,18 @@ class DatasetAdapter(abc.ABC):
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
         try:
             todo = iter(chunks)
-            pending: deque[Future[tuple[PackedSamples, list[tuple[str, int]], Exception | None]]] = deque()
+            pending: deque[tuple[list[str], Future[tuple[PackedSamples, list[int], Exception | None]]]] = deque()
             for chunk in todo:
-                pending.append(pool.submit(_read_scenes, chunk))
+                pending.append((chunk, pool.submit(_read_scenes, chunk)))
                 if len(pending) >= POOL_TASKS_IN_FLIGHT * workers:
                     break
             while pending:
-                packed, notes, error = pending.popleft().result()
+                chunk, future = pending.popleft()
+                packed, notes, error = future.result()
                 more = next(todo, None)
                 if more is not None:
-                    pending.append(pool.submit(_read_scenes, more))
-                for scene_id, bad in notes:
+                    pending.append((more, pool.submit(_read_scenes, more)))
+                for scene_id, bad in zip(chunk, notes, strict=False):  # notes stop at a scene's error
                     self.note_bad_neighbour_frames(scene_id, bad)
                 samples = packed.unpack()
                 empty = empty and not samples
@@ -447,70 +449,120 @@ def _reading_code_digest() -> str:
     return digest.hexdigest()
 
 
+# Field values that `PackedSamples` sends once for a whole task when every sample's is equal
+# to the first (and of its type): immutable values, so the rebuilt samples may share one.
+_SHARED_TYPES: Final = (str, int, bool, type(None), MapRef)
+
+
 @dataclass(frozen=True)
 class PackedSamples:
-    """Samples in transit from a pool worker: each array field of every sample concatenated
-    along its first axis (with the per-sample lengths), the other fields as they are.
+    """Samples in transit from a pool worker, by field rather than by sample: each array field
+    of every sample concatenated along its first axis, each tuple field's items in one tuple,
+    each other field's values in one list, or once where every sample has the same.
 
-    A few large arrays pickle and unpickle in a fraction of the time of a dozen small ones
-    per sample, and `unpack` rebuilds each Sample as views into them, read-only as the
-    adapter made it, without running `Sample.__post_init__` again (the worker did).
+    A few large arrays and lists pickle and unpickle in a fraction of the time of a dozen
+    small objects per sample, and `unpack` rebuilds each Sample as views into them, read-only
+    as the adapter made it, without running `Sample.__post_init__` again (the worker did).
 
     Attributes:
-        arrays: field -> (the fields of every sample concatenated, (N,) their first-axis lengths).
-        others: per sample, its other fields.
+        count: the samples packed.
+        names: the fields, in the order of a sample's `__dict__`.
+        arrays: field -> (every sample's array concatenated along the first axis, (N,) their
+            first-axis lengths, or None where all have the same length: the values then come
+            as (N, L, ...)).
+        tuples: field -> (every sample's items in one tuple, (N,) how many are each one's).
+        shared: field -> the one value every sample has (equal, and of the same type).
+        columns: field -> every sample's value.
         samples: samples packed whole, when their arrays did not share trailing shapes and dtypes.
     """
 
-    arrays: dict[str, tuple[NDArrayAny, NDArrayInt]]
-    others: list[dict[str, Any]]
+    count: int
+    names: tuple[str, ...]
+    arrays: dict[str, tuple[NDArrayAny, list[int] | None]]
+    tuples: dict[str, tuple[tuple[Any, ...], list[int]]]
+    shared: dict[str, Any]
+    columns: dict[str, list[Any]]
     samples: list[Sample]
 
     @classmethod
     def pack(cls, samples: list[Sample]) -> PackedSamples:
         """Pack `samples` (samples of one split, whose fields agree in dtype and trailing shape)."""
+        whole = cls(len(samples), (), {}, {}, {}, {}, list(samples))
         if not samples:
-            return cls({}, [], [])
+            return whole
         first = samples[0].__dict__
-        names = [name for name, value in first.items() if isinstance(value, np.ndarray)]
-        arrays: dict[str, tuple[NDArrayAny, NDArrayInt]] = {}
+        names = tuple(first)
+        if any(s.__dict__.keys() != first.keys() for s in samples):
+            return whole
+        arrays: dict[str, tuple[NDArrayAny, list[int] | None]] = {}
+        tuples: dict[str, tuple[tuple[Any, ...], list[int]]] = {}
+        shared: dict[str, Any] = {}
+        columns: dict[str, list[Any]] = {}
         for name in names:
-            parts = [getattr(s, name) for s in samples]
-            kind = (parts[0].dtype, parts[0].shape[1:])
-            if any(not isinstance(p, np.ndarray) or (p.dtype, p.shape[1:]) != kind or p.ndim == 0 for p in parts):
-                return cls({}, [], list(samples))
-            arrays[name] = (np.concatenate(parts), np.array([len(p) for p in parts], dtype=np.int64))
-        others = [{k: v for k, v in s.__dict__.items() if k not in arrays} for s in samples]
-        return cls(arrays, others, [])
+            values = [s.__dict__[name] for s in samples]
+            head = values[0]
+            if isinstance(head, np.ndarray):
+                if {(type(v), v.dtype) for v in values} != {(np.ndarray, head.dtype)} or head.ndim == 0:
+                    return whole
+                try:
+                    joined = np.concatenate(values)
+                except ValueError:  # trailing shapes differ: no stacking
+                    return whole
+                lengths = [len(v) for v in values]
+                if lengths.count(lengths[0]) == len(lengths):
+                    arrays[name] = (joined.reshape(len(values), lengths[0], *joined.shape[1:]), None)
+                else:
+                    arrays[name] = (joined, lengths)
+            elif type(head) in _SHARED_TYPES and all(type(v) is type(head) and v == head for v in values):
+                shared[name] = head
+            elif type(head) is float and all(v is head for v in values):
+                shared[name] = head  # the same object: equality would merge -0.0 and 0.0
+            elif all(type(v) is tuple for v in values):
+                tuples[name] = (tuple(x for v in values for x in v), [len(v) for v in values])
+            else:
+                columns[name] = values
+        return cls(len(samples), names, arrays, tuples, shared, columns, [])
 
     def unpack(self) -> list[Sample]:
         """The samples, in the order packed."""
-        if not self.arrays:
+        if not self.names:
             return list(self.samples)
-        views: dict[str, list[NDArrayAny]] = {}
+        fields: dict[str, Iterable[Any]] = {}
         for name, (values, lengths) in self.arrays.items():
             values.flags.writeable = False  # every view below inherits it
-            ends = np.cumsum(lengths).tolist()
-            starts = [0, *ends[:-1]]
-            views[name] = [values[a:b] for a, b in zip(starts, ends, strict=True)]
+            fields[name] = list(values) if lengths is None else _slices(values, lengths)
+        for name, (items, lengths) in self.tuples.items():
+            fields[name] = _slices(items, lengths)
+        fields.update(self.columns)
+        fields.update((name, itertools.repeat(value)) for name, value in self.shared.items())
+        names = self.names
+        new, assign = object.__new__, object.__setattr__
         out = []
-        for i, fields in enumerate(self.others):
-            sample = object.__new__(Sample)
-            sample.__dict__.update(fields)
-            sample.__dict__.update({name: parts[i] for name, parts in views.items()})
+        # shared fields repeat without end: the count stops the rows
+        for row in itertools.islice(zip(*(fields[name] for name in names), strict=False), self.count):
+            sample = new(Sample)
+            assign(sample, "__dict__", dict(zip(names, row, strict=True)))
             out.append(sample)
         return out
 
 
-def _read_scenes(scene_ids: list[str]) -> tuple[PackedSamples, list[tuple[str, int]], Exception | None]:
-    """In a pool worker: the samples of `scene_ids` in order, packed, each scene's dropped
-    neighbour frames, and the error that stopped the reading (the samples before it come
-    back, as a serial read would have yielded them)."""
+def _slices(values: Any, lengths: list[int]) -> list[Any]:
+    """`values` cut along its first axis into consecutive parts of `lengths` (views of an
+    array, tuples of a tuple)."""
+    ends = list(itertools.accumulate(lengths))
+    return [values[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+
+
+def _read_scenes(scene_ids: list[str]) -> tuple[PackedSamples, list[int], Exception | None]:
+    """In a pool worker: the samples of `scene_ids` in order, packed, the dropped neighbour
+    frames of each scene read (in the order of `scene_ids`: the parent knows their ids), and
+    the error that stopped the reading (the samples before it come back, as a serial read
+    would have yielded them)."""
     adapter = _POOL_ADAPTER
     if adapter is None:
         raise RuntimeError("a pool reader runs only inside DatasetAdapter._parse")
     samples: list[Sample] = []
-    notes: list[tuple[str, int]] = []
+    notes: list[int] = []
     error: Exception | None = None
     scenes = adapter.read_scenes(scene_ids)
     while True:
@@ -525,5 +577,5 @@ def _read_scenes(scene_ids: list[str]) -> tuple[PackedSamples, list[tuple[str, i
         # the adapter's own record, not `neighbour_frame_notes()`: that copies every scene's
         # note so far, which made a worker's reading quadratic in the scenes it had read
         counts: dict[str, int] = adapter.__dict__.get("_bad_neighbour_frames", {})
-        notes.append((scene_id, counts.get(scene_id, 0)))
+        notes.append(counts.get(scene_id, 0))
     return PackedSamples.pack(samples), notes, error

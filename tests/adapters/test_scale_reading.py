@@ -4,11 +4,14 @@ listing (`_file_stats`) finds what `rglob` found; eval looks each map's raster u
 
 from __future__ import annotations
 
+import math
 import os
+import pickle
 
 import numpy as np
 import pytest
 
+from adapters.argoverse1 import Argoverse1Adapter
 from adapters.base import PackedSamples, _file_stats
 from bench.core.errors import DataFormatError
 from bench.core.schema import Sample
@@ -66,6 +69,48 @@ def test_packing_round_trip_and_the_fallback(embedded_root):
     packed = PackedSamples.pack([samples[0], odd])
     assert not packed.arrays and [s.key for s in packed.unpack()] == [samples[0].key, odd.key]
     assert PackedSamples.pack([]).unpack() == []
+
+
+def test_packing_by_field_keeps_every_value_and_type(embedded_root):
+    """Shared values sent once, tuple items flattened, arrays of one length stacked and of
+    varying lengths cut back: every field comes back equal, of the same type, and a float's
+    sign of zero kept (equality alone would merge -0.0 with 0.0)."""
+    samples = list(open_dataset("argoverse1", None, "val").samples(1))[:20]
+    assert len({len(s.neighbour_ids) for s in samples}) > 1  # neighbours of varying counts
+    zero = 0.0
+    for sample in samples:
+        sample.__dict__["accel_mps2"] = zero  # one object: shared, but for the -0.0 below
+    no_map, minus_zero = object.__new__(Sample), object.__new__(Sample)
+    no_map.__dict__.update(samples[0].__dict__, map_ref=None)
+    minus_zero.__dict__.update(samples[1].__dict__, accel_mps2=-zero)
+    samples += [no_map, minus_zero]
+    packed = PackedSamples.pack(samples)
+    assert {"dataset", "split", "agent_category"} <= packed.shared.keys()
+    assert {"neighbour_ids", "neighbour_categories"} <= packed.tuples.keys()
+    assert packed.arrays["history_xy"][1] is None and packed.arrays["neighbour_xy"][1] is not None
+    assert {"map_ref", "accel_mps2"} <= packed.columns.keys()  # None beside a MapRef, -0.0 beside 0.0
+    back = pickle.loads(pickle.dumps(packed))  # as the pool sends it
+    for a, b in zip(samples, back.unpack(), strict=True):
+        _same(a, b)
+        assert list(a.__dict__) == list(b.__dict__)
+        for name, value in a.__dict__.items():
+            assert type(b.__dict__[name]) is type(value), name
+            if isinstance(value, float):
+                assert math.copysign(1.0, value) == math.copysign(1.0, b.__dict__[name]), name
+    renamed = object.__new__(Sample)  # a field fewer: packed whole
+    renamed.__dict__.update({k: v for k, v in samples[2].__dict__.items() if k != "map_ref"})
+    assert PackedSamples.pack([samples[0], renamed]).samples == [samples[0], renamed]
+
+
+def test_av1_scene_ids_are_the_csv_stems_glob_finds(tmp_path):
+    data = tmp_path / "val" / "data"
+    data.mkdir(parents=True)
+    for name in ("10.csv", "2.csv", "a.b.csv", ".csv", "..csv", "x.CSV", "y.csv.bak", "notes.txt"):
+        (data / name).write_text("")
+    (data / "folder.csv").mkdir()
+    expected = sorted((p.stem for p in data.glob("*.csv")), key=lambda s: (0, int(s), s) if s.isdigit() else (1, 0, s))
+    assert Argoverse1Adapter(tmp_path, "val").scene_ids() == expected
+    assert expected[:2] == ["2", "10"] and len(expected) == 6
 
 
 def test_file_stats_list_what_rglob_lists(tmp_path):
