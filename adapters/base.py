@@ -281,8 +281,9 @@ class DatasetAdapter(abc.ABC):
                 more = next(todo, None)
                 if more is not None:
                     pending.append((more, pool.submit(_read_scenes, more)))
-                for scene_id, bad in zip(chunk, notes, strict=False):  # notes stop at a scene's error
-                    self.note_bad_neighbour_frames(scene_id, bad)
+                # `note_bad_neighbour_frames` for the task's scenes at once (the workers' counts are
+                # ints already); the notes stop at a scene's error
+                self.__dict__.setdefault("_bad_neighbour_frames", {}).update(zip(chunk, notes, strict=False))
                 samples = packed.unpack()
                 empty = empty and not samples
                 yield from samples
