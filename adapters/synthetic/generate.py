@@ -4,7 +4,6 @@ Argoverse 2 data that the real loaders open unmodified."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Final
 
@@ -14,6 +13,7 @@ from adapters.synthetic.nuscenes_writer import write_nuscenes
 from adapters.synthetic.town import build_town
 from bench.core.atomic import atomic_dir
 from bench.core.outputs import check_output_dir, read_marker, record_files, write_marker
+from bench.core.paths import suite_cache
 
 GENERATOR_VERSION: Final = 1
 MANIFEST: Final = "trajset_embedded.json"
@@ -45,7 +45,7 @@ def generate(out: Path, seed: int = 0) -> dict[str, object]:
 
 def default_dataroot() -> Path:
     """Cache folder of the embedded dataset (`$TRAJSET_BENCH_CACHE` or ~/.cache)."""
-    base = Path(os.environ.get("TRAJSET_BENCH_CACHE", Path.home() / ".cache" / "trajset-bench"))
+    base = suite_cache()
     return base / f"embedded-v{GENERATOR_VERSION}-seed0"
 
 

@@ -39,6 +39,7 @@ from bench.core.digest import DigestingWriter, digest_problem
 from bench.core.errors import DataFormatError
 from bench.core.jsonio import FieldSpec, JsonRule, check_fields, json_type_ok
 from bench.core.outputs import read_marker
+from bench.core.paths import suite_cache
 from bench.core.schema import MapRef, Sample
 from bench.core.typing import NDArrayAny
 
@@ -484,5 +485,5 @@ class SampleCacheReader:
 
 def cache_root() -> Path:
     """`$TRAJSET_BENCH_CACHE/samples` (default ~/.cache/trajset-bench/samples)."""
-    base = Path(os.environ.get("TRAJSET_BENCH_CACHE", Path.home() / ".cache" / "trajset-bench"))
+    base = suite_cache()
     return base / "samples"

@@ -46,6 +46,7 @@ from bench.core.atomic import atomic_dir
 from bench.core.digest import DigestingWriter
 from bench.core.drivable import DrivableRaster, onroad_labels
 from bench.core.errors import BenchError, DataFormatError, MissingMapError
+from bench.core.paths import suite_cache
 from bench.core.provenance import ROOT
 from bench.core.schema import MapRef, Sample
 from bench.core.typing import NDArrayAny
@@ -53,7 +54,6 @@ from bench.core.validate import dumps_strict
 from bench.inputs.feature_cache import CACHE_FORMAT, FeatureCache, read_cache_meta
 from bench.inputs.raster import RasterConfig
 
-CACHE_ENV: Final = "TRAJSET_BENCH_CACHE"
 # The files of a feature cache that do not depend on the trajectory set: the shared part.
 SHARED_FILES: Final = (
     "rasters.u8",
@@ -73,7 +73,7 @@ INPUT_SOURCES: Final = ("bench/inputs", "bench/core", "adapters")
 
 def features_root() -> Path:
     """`$TRAJSET_BENCH_CACHE/features` (default `~/.cache/trajset-bench/features`)."""
-    return Path(os.environ.get(CACHE_ENV, Path.home() / ".cache" / "trajset-bench")) / "features"
+    return suite_cache() / "features"
 
 
 @cache
