@@ -9,15 +9,22 @@ version, git SHA, package versions, dataset, dataroot, splits, sample counts, se
 
 The store lives in `$TRAJSET_BENCH_RUNS`, else `$TRAJSET_BENCH_CACHE/runs` (default
 `~/.cache/trajset-bench/runs`); each run folder carries the suite's `run` marker.
+
+The key is the unit of work: `ensure_run` trains under an exclusive `fcntl.flock` on
+`<store>/.locks/<key>.lock`, so two processes (two `--jobs`, two cluster jobs, two tables)
+never train one run; the second waits, then finds the run complete and reuses it. The
+kernel drops the lock when its holder dies, so a killed job leaves no stale lock.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, Final
 
@@ -78,17 +85,54 @@ def is_complete(run_dir: Path) -> bool:
         return False
 
 
+LOCKS_DIR: Final = ".locks"
+
+
+def lock_path(run_dir: Path) -> Path:
+    """`<store>/.locks/<key>.lock`: the lock file of the run in `run_dir` (its key is the
+    folder name's last part)."""
+    return run_dir.parent / LOCKS_DIR / f"{run_dir.name.rsplit('-', 1)[-1]}.lock"
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: Path) -> Iterator[None]:
+    """Hold the exclusive lock of the run in `run_dir` for the body, waiting for another
+    holder to finish. Under torchrun (WORLD_SIZE > 1) the ranks take none: the process
+    that started torchrun holds it (`bench.training.launch`), and one rank waiting on a lock
+    another rank holds would stall the collectives."""
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        yield
+        return
+    path = lock_path(run_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def ensure_run(
     config: TrainConfig, dataroot: str | Path | None = None, *, store: Path | None = None, progress: bool = False
 ) -> Path:
     """The folder of the complete run of `config` on `dataroot` (None: the embedded dataset),
-    trained now only when the store has none; an interrupted one is resumed."""
-    from bench.training import train_run
-    from bench.training.rundir import RunDir
-
+    trained now only when the store has none; an interrupted one is resumed. It trains under
+    the run's lock (`run_lock`): a run another process is training is waited for, then reused."""
     run_dir = run_dir_for(config, dataroot, store)
     if is_complete(run_dir):
         return run_dir
+    with run_lock(run_dir):
+        if not is_complete(run_dir):  # trained by the holder we waited for: reuse it
+            _train_and_record(config, dataroot, run_dir, progress)
+    return run_dir
+
+
+def _train_and_record(config: TrainConfig, dataroot: str | Path | None, run_dir: Path, progress: bool) -> None:
+    """Train (or resume) the run in `run_dir` and mark its record complete."""
+    from bench.training import train_run
+    from bench.training.rundir import RunDir
+
     run = RunDir(run_dir)
     resume = run.checkpoint.is_file()
     summary = train_run(config, run_dir, dataroot=dataroot, resume=resume, progress=progress)
@@ -109,7 +153,6 @@ def ensure_run(
             **provenance(),
         )
         write_text_atomic(run.meta, dumps_strict(record, indent=1) + "\n")
-    return run_dir
 
 
 def _train_in_worker(config: TrainConfig, dataroot: str | Path | None, store: Path | None, threads: int) -> str:
