@@ -95,7 +95,7 @@ def _figure_data(args: argparse.Namespace, default: str) -> tuple[str, str | Non
     return dataset, roots.get(dataset), splits.get(dataset)
 
 
-def cmd_figure(args: argparse.Namespace) -> int:
+def cmd_figure(args: argparse.Namespace, launcher: Any = None) -> int:
     """`table NAME` for a figure name: compute it (on the embedded profile; on the embedded
     dataset unless `--datasets` / `--dataroot` / `--split` say otherwise), write CSV + PNG."""
     from adapters.synthetic.generate import default_dataroot
@@ -124,6 +124,7 @@ def cmd_figure(args: argparse.Namespace) -> int:
         dataroot=root,
         split=split,
         jobs=args.jobs,
+        launcher=launcher,
     )
     csv_path, png_path = write_figure(result, out)
     if spec.kind != "sets":  # the sets' long form is thousands of lines
@@ -272,6 +273,59 @@ def report_reproduction(cells: list[Any], report_path: Path) -> int:
     return EXIT_NOT_REPRODUCED if outside else 0
 
 
+def table_launcher(args: argparse.Namespace) -> Any:
+    """The `Launcher` of `--launcher`, `--launcher-config` and the `--slurm-*` options (the
+    options over the file's fields), checked before any work; None for inline with no file."""
+    from bench.training.launch import make_launcher
+
+    given = {
+        "kind": args.launcher,
+        "logs": args.launcher_logs,
+        "partition": args.slurm_partition,
+        "account": args.slurm_account,
+        "gpus_per_job": args.slurm_gpus,
+        "cpus_per_job": args.slurm_cpus,
+        "time_min": args.slurm_time,
+        "mem_gb": args.slurm_mem,
+    }
+    if args.launcher_config is None and all(v is None for v in given.values()):
+        return None
+    return make_launcher(args.launcher_config, **given)
+
+
+def dry_run(spec: TableSpec, selection: TableSelection, args: argparse.Namespace) -> int:
+    """`table NAME --dry-run`: print the runs the table would train and those the store holds,
+    their GPU-hours, the feature caches' disk and the jobs; train and write nothing."""
+    from bench.paper.tables import table_runs
+    from bench.training.cost import estimate, format_estimate, format_totals, step_rate
+
+    def runs(splits: dict[str, str]) -> list[tuple[Any, str | None]]:
+        return table_runs(
+            spec,
+            selection.datasets,
+            selection.dataroots,
+            splits,
+            seeds=table_seeds(args),
+            profile=args.profile,
+            rows=selection.rows,
+            overrides=args.override,
+        )
+
+    rate = step_rate(args.gpu_check)
+    sys.stdout.write(f"table {spec.name} ({args.profile} profile), launcher {args.launcher or 'inline'}\n")
+    sys.stdout.write(format_estimate(estimate(runs(selection.splits), store=args.runs, rate=rate)))
+    embedded = [d for d in selection.datasets if selection.dataroots.get(d) is None]
+    if embedded:  # what the same table costs on the real datasets, at their real splits' sizes
+        blocks = {d.dataset: d for d in spec.datasets}
+        real = {**{d: blocks[d].real_split for d in embedded}, **selection.splits}
+        at_size = estimate(runs(real), store=args.runs, rate=rate, real_sizes=True)
+        sys.stdout.write(
+            f"at the real datasets' size ({', '.join(embedded)}: SPEC.md's split sizes, their real splits):\n"
+            + "".join(f"  {line}\n" for line in format_totals(at_size))
+        )
+    return 0
+
+
 def cmd_table(args: argparse.Namespace) -> int:
     """`table NAME`: regenerate a table's CSV (a figure's CSV + PNG: `cmd_figure`), or `--list` them."""
     from bench.paper.specs import FIGURES, get_table
@@ -282,13 +336,20 @@ def cmd_table(args: argparse.Namespace) -> int:
         return 0
     if args.name is None:
         raise BenchError("name a table (see trajset-bench table --list)")
+    launcher = table_launcher(args)
     if args.name in FIGURES:
-        return cmd_figure(args)
+        if args.dry_run:
+            raise BenchError("--dry-run estimates a table's runs; figures have no estimate yet")
+        return cmd_figure(args, launcher)
     spec = get_table(args.name)
     if args.tolerances:
         sys.stdout.write(tolerance_report(spec, read_csv(golden_csv(RESULTS_DIR / "embedded", spec.name))))
         return 0
     selection = select_table(spec, args)
+    if args.dry_run:
+        if args.update_goldens:
+            raise BenchError("--dry-run writes nothing: drop --update-goldens")
+        return dry_run(spec, selection, args)
     real = bool(selection.dataroots)
     golden = _golden_target(spec.name, args, real=real, partial=selection.partial)
     if golden is not None:
@@ -307,6 +368,7 @@ def cmd_table(args: argparse.Namespace) -> int:
         workers=args.workers,
         overrides=args.override,
         jobs=args.jobs,
+        launcher=launcher,
     )
     text, cells = write_table_files(spec, paths, rows, args.profile, real)
     sys.stdout.write(text)
@@ -415,5 +477,62 @@ def add_parser(sub: Any) -> None:
         help=f"learned runs the store lacks train N at once, each on CPUs/N threads (default 1; auto: one "
         f"per CPU, at most {AUTO_JOBS}; for the CPU profiles, keep 1 on one GPU); the numbers agree with "
         "--jobs 1 to rounding (bit for bit on the machines measured)",
+    )
+    table.add_argument(
+        "--launcher",
+        choices=("inline", "local", "slurm"),
+        default=None,
+        help="where the runs the store lacks train: inline = in this process, --jobs at once (default); "
+        "local = submitit LocalExecutor processes, --jobs at once; slurm = one SLURM job per run "
+        "(submitit); the table is then built from the store as inline (docs/cluster.md)",
+    )
+    table.add_argument(
+        "--launcher-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="a JSON or TOML (.toml) file of launcher fields: kind, logs, partition, account, qos, "
+        "constraint, gpus_per_job, cpus_per_job, time_min, mem_gb, setup; the options below override it",
+    )
+    table.add_argument(
+        "--launcher-logs",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="submitit's folder of job logs (default $TRAJSET_BENCH_CACHE/launch; on SLURM a shared filesystem)",
+    )
+    table.add_argument("--slurm-partition", default=None, metavar="NAME", help="SLURM partition (sbatch --partition)")
+    table.add_argument("--slurm-account", default=None, metavar="NAME", help="SLURM account (sbatch --account)")
+    table.add_argument(
+        "--slurm-gpus",
+        type=int,
+        default=None,
+        metavar="N",
+        help="GPUs per job, one node (default 1); above 1 the job runs torchrun with one process per GPU",
+    )
+    table.add_argument(
+        "--slurm-cpus", type=int, default=None, metavar="N", help="CPUs per job (sbatch --cpus-per-task)"
+    )
+    table.add_argument(
+        "--slurm-time",
+        type=int,
+        default=None,
+        metavar="MIN",
+        help="time limit per job, minutes (default 1440); a job that reaches it is requeued and resumes",
+    )
+    table.add_argument("--slurm-mem", type=float, default=None, metavar="GB", help="memory per job, GB (sbatch --mem)")
+    table.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print the runs the table would train and those in the store, their GPU-hours, the caches' disk "
+        "and the number of jobs, then exit; trains and writes nothing",
+    )
+    table.add_argument(
+        "--gpu-check",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="with --dry-run: the step time python -m bench.gpu_check recorded (default "
+        "$TRAJSET_BENCH_CACHE/gpu_check.json if present, else the paper's 300 ms per batch of 32 on 4 GPUs)",
     )
     table.set_defaults(func=cmd_table)

@@ -47,6 +47,7 @@ from bench.paper.tables import cell_difference, read_csv, row_config, starts_wit
 
 if TYPE_CHECKING:
     from bench.core.typing import NDArrayAny
+    from bench.training.launch import Launcher
     from methods.config import TrainConfig
 
 
@@ -539,13 +540,14 @@ def build_figure(
     dataroot: str | None = None,
     split: str | None = None,
     jobs: int = 1,
+    launcher: Launcher | None = None,
 ) -> FigureResult:
     """Compute a figure: train what it needs through the run store (`store`, else the
     default), at `seeds` (default the spec's), on `dataset` / `dataroot` / `split` (default:
     the spec's, on the embedded dataset; `figure_on`). The runs the store lacks train first,
-    `jobs` at once (`bench.training.store.ensure_runs`)."""
+    `jobs` at once, through `launcher` (None: in this process; `bench.training.launch.launch_runs`)."""
     from bench.datasets import data_id, open_dataset
-    from bench.training.store import ensure_runs
+    from bench.training.launch import launch_runs
 
     chosen = tuple(seeds) if seeds is not None else spec.seeds
     if not chosen:
@@ -560,7 +562,7 @@ def build_figure(
             for point in grid_points(spec)
             for seed in trained
         ]
-        ensure_runs(pending, store=store, jobs=jobs, progress=progress)
+        launch_runs(pending, store=store, launcher=launcher, jobs=jobs, progress=progress)
     return BUILDERS[spec.kind](spec, chosen, store, progress, data)
 
 

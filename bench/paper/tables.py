@@ -38,6 +38,7 @@ from bench.paper.specs import (
 )
 
 if TYPE_CHECKING:
+    from bench.training.launch import Launcher
     from methods.config import TrainConfig
 
 
@@ -119,6 +120,7 @@ def build_table(
     workers: int = 1,
     overrides: Sequence[tuple[str, Any]] = (),
     jobs: int = 1,
+    launcher: Launcher | None = None,
 ) -> list[dict[str, Any]]:
     """Compute every row of `spec` (or just `rows`) on each dataset; one dict per (row,
     dataset). Learned rows train through the run store (`bench.training.store.ensure_run`), once per
@@ -126,11 +128,12 @@ def build_table(
     reports each metric's mean over them with its std, min and max (`metric_columns`).
     Baseline rows read their split with `workers` processes (the numbers do not depend on it);
     `overrides` (config field, value) apply to every learned row's config (`row_config`).
-    The runs the store lacks train first, `jobs` at once (`bench.training.store.ensure_runs`)."""
+    The runs the store lacks train first, `jobs` at once, through `launcher` (None: in this
+    process; `bench.training.launch.launch_runs`)."""
     from bench.core.registry import LEARNED
     from bench.datasets import data_id, open_dataset
     from bench.evaluation.harness import evaluate_method
-    from bench.training.store import ensure_runs
+    from bench.training.launch import launch_runs
 
     if seed is not None and seeds is not None:
         raise ValueError("give seed or seeds, not both")
@@ -159,7 +162,7 @@ def build_table(
         if row.method in LEARNED
         for s in chosen
     ]
-    ensure_runs(pending, store=store, jobs=jobs, progress=progress)
+    launch_runs(pending, store=store, launcher=launcher, jobs=jobs, progress=progress)
     out = []
     for _name, root, adapter in adapters:
         identity = data_id(adapter, root)
@@ -191,6 +194,35 @@ def build_table(
             record.update(seed_means(spec, per_seed))
             record[PER_SAMPLE] = tuple(m[PER_SAMPLE] for m in per_seed)
             out.append(record)
+    return out
+
+
+def table_runs(
+    spec: TableSpec,
+    datasets: Sequence[str],
+    dataroots: dict[str, str | None],
+    splits: dict[str, str],
+    *,
+    seeds: Sequence[int] | None = None,
+    profile: Profile = "embedded",
+    rows: Sequence[Row] | None = None,
+    overrides: Sequence[tuple[str, Any]] = (),
+) -> list[tuple[TrainConfig, str | None]]:
+    """The (config, dataroot) of every learned run `build_table` trains for these arguments,
+    found without opening a dataset (`table --dry-run`): a block's split is the one
+    `--split` names, else the block's embedded or real split, as `build_table` opens it."""
+    from bench.core.registry import LEARNED
+
+    blocks = {d.dataset: d for d in spec.datasets}
+    chosen = tuple(seeds) if seeds is not None else spec.seeds
+    out: list[tuple[TrainConfig, str | None]] = []
+    for name in datasets:
+        block = blocks[name]
+        root = dataroots.get(name)
+        split = splits.get(name) or (block.embedded_split if root is None else block.real_split)
+        for row in rows if rows is not None else spec.rows:
+            if row.method in LEARNED:
+                out += [(replace(row_config(row, name, profile, s, overrides), val_split=split), root) for s in chosen]
     return out
 
 
