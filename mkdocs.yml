@@ -64,6 +64,7 @@ nav:
       - Learned methods and training: training.md
   - Results:
       - Tables, figures and the run store: tables.md
+      - Clusters, launchers and the cost up front: cluster.md
       - Tolerances: tolerances.md
       - Leaderboards and compare: leaderboards.md
       - Uncertainty: uncertainty.md
