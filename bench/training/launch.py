@@ -321,8 +321,9 @@ def _run_local(
                 job = queue.pop(0)
                 running.append((executor.submit(job), job))
             time.sleep(POLL_S)
-            finished.extend(pair for pair in running if pair[0].done())
-            running = [pair for pair in running if not pair[0].done() and pair not in finished]
+            done = [pair[0].done() for pair in running]  # once each: a job may finish between two looks
+            finished.extend(pair for pair, is_done in zip(running, done, strict=True) if is_done)
+            running = [pair for pair, is_done in zip(running, done, strict=True) if not is_done]
     except BaseException:
         for handle, _ in running:
             handle.cancel(check=False)
