@@ -14,7 +14,7 @@ def test_residuals_through_the_local_launcher_equal_inline(embedded_root, tmp_pa
     for name, launcher in (("inline", []), ("local", ["--launcher", "local", "--jobs", "2"])):
         out, runs = tmp_path / f"out-{name}", tmp_path / f"runs-{name}"
         assert main(["table", "residuals", "--out", str(out), "--runs", str(runs), *launcher]) == 0
-        texts.append((out / "residuals.csv").read_text())
+        texts.append((out / "table_residuals.csv").read_text())
     capsys.readouterr()
     inline, local = texts
     assert local == inline
