@@ -257,7 +257,11 @@ def missing_runs(
 def _failure(job: submitit.Job[Any], config: TrainConfig, exc: BaseException) -> str:
     """One line: which run failed, the exception's last line, and the job's log files."""
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    reason = lines[-1] if lines else type(exc).__name__
+    # submitit's message: a header, the job's traceback between two rules of dashes, then the log
+    # paths; the reason is the traceback's last line
+    rules = [i for i, line in enumerate(lines) if line and set(line) == {"-"}]
+    trace = lines[rules[0] + 1 : rules[1]] if len(rules) >= 2 else lines
+    reason = trace[-1] if trace else type(exc).__name__
     return f"run {config.name} (seed {config.seed}) failed in job {job.job_id}: {reason}; log: {job.paths.stderr}"
 
 

@@ -102,6 +102,7 @@ def test_a_failed_job_is_one_line_naming_its_log(embedded_root, tmp_path):
         launch_runs([(TINY, missing)], store=tmp_path / "runs", launcher=Launcher("local", logs=tmp_path / "logs"))
     message = str(caught.value)
     assert "\n" not in message and "1 of 1 runs failed" in message and "launch-test" in message
+    assert "dataroot does not exist" in message, "the reason is the traceback's last line"
     log = Path(message.rsplit("log: ", 1)[1])
     assert log.is_file() and log.name.endswith("_log.err")
 
