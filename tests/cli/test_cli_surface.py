@@ -2,7 +2,8 @@
 lists them. That file was written from the parser of 7b688af, before bench/cli/ was split
 into one module per command group, plus `--version`: the split changed no command or option.
 Options added since, each by the issue that asked for it: `--device` and `--precision` on
-train, eval, table and compare (issue 21)."""
+train, eval, table and compare; `cache du` and `cache gc`; `table --launcher`, its SLURM
+options and `--dry-run` (issue 21)."""
 
 from __future__ import annotations
 
