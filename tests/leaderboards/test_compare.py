@@ -118,7 +118,7 @@ def test_a_new_learned_method_trains_through_the_store_and_is_ranked(
     _, (mine,) = _yours(tmp_path / "o")
     assert mine["data"] == "embedded" and mine["data_id"] == _stored("MTP", "argoverse1")["data_id"]
     assert mine["run_key"] and int(mine["set_size"]) > 0 and 0 < float(mine["minADE5"]) <= float(mine["minADE1"])
-    (run,) = store.iterdir()
+    (run,) = (p for p in store.iterdir() if p.name != ".locks")  # the store keeps its run locks beside the runs
     assert run.name.startswith("soft-test-argoverse1-seed0-")
     # the same run, now as --run: found in the store, scored the same way
     assert (

@@ -122,7 +122,7 @@ def test_a_run_another_process_holds_is_waited_for_then_reused(embedded_root, tm
         waiter.start()
         time.sleep(1.0)
         assert waiter.is_alive() and not result, "ensure_run waits for the holder"
-        _train_and_record(TINY, None, run, False)  # the holder trains it
+        _train_and_record(TINY, None, run, False, "cpu")  # the holder trains it
         fcntl.flock(handle, fcntl.LOCK_UN)
     waiter.join(60)
     assert result == [run] and len(calls) == 1, "the waiter reuses the run: trained once"
