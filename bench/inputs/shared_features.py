@@ -27,7 +27,6 @@ modification time is the cache's last use (`touch_used`), which `cache gc --olde
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import json
 import os
@@ -46,6 +45,7 @@ from bench.core.atomic import atomic_dir
 from bench.core.digest import DigestingWriter
 from bench.core.drivable import DrivableRaster, onroad_labels
 from bench.core.errors import BenchError, DataFormatError, MissingMapError
+from bench.core.locks import exclusive_lock
 from bench.core.paths import suite_cache
 from bench.core.provenance import ROOT
 from bench.core.schema import MapRef, Sample
@@ -109,14 +109,8 @@ def lock_path(folder: Path) -> Path:
 def cache_lock(folder: Path) -> Iterator[None]:
     """Hold an exclusive `flock` on the cache's lock file for the body (waits for another
     holder; the kernel releases it when a holder dies, so a killed build never blocks)."""
-    path = lock_path(folder)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+    with exclusive_lock(lock_path(folder)):
+        yield
 
 
 def touch_used(folder: Path) -> None:

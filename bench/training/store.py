@@ -19,7 +19,6 @@ kernel drops the lock when its holder dies, so a killed job leaves no stale lock
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import json
 import os
@@ -30,6 +29,7 @@ from typing import Any, Final
 
 from bench.core.atomic import write_text_atomic
 from bench.core.jsonio import read_json_object
+from bench.core.locks import exclusive_lock
 from bench.core.provenance import code_version, provenance
 from bench.core.validate import dumps_strict
 from methods.config import TrainConfig
@@ -103,14 +103,8 @@ def run_lock(run_dir: Path) -> Iterator[None]:
     if int(os.environ.get("WORLD_SIZE", "1")) > 1:
         yield
         return
-    path = lock_path(run_dir)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+    with exclusive_lock(lock_path(run_dir)):
+        yield
 
 
 def ensure_run(
