@@ -150,7 +150,7 @@ def build_table(
     scoring precision); `dataroots` maps a dataset to real data (default the embedded dataset)."""
     spec = get_table(name)
     roots = dict(dataroots or {})
-    chosen = list(datasets or [*spec.default_datasets, *(d for d in roots if d not in spec.default_datasets)])
+    chosen = spec.chosen_datasets(datasets, roots)
     if not chosen:
         raise MissingDataError(f"table {name} has no embedded dataset block; pass dataroots")
     return build_table_rows(

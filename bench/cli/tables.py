@@ -178,7 +178,7 @@ def select_table(spec: TableSpec, args: argparse.Namespace) -> TableSelection:
     roots: dict[str, str | None] = dict(pairs(args.dataroot, "--dataroot", "PATH", known))
     splits = pairs(args.split, "--split", "SPLIT", known)
     defaults = spec.default_datasets
-    datasets = args.datasets or [*defaults, *(d for d in roots if d not in defaults)]
+    datasets = spec.chosen_datasets(args.datasets, roots)
     for flag, given in (("--dataroot", roots), ("--split", splits)):
         unused = sorted(set(given) - set(datasets))
         if unused:

@@ -583,7 +583,7 @@ def score_candidate(
     table's, plus any dataset `dataroots` names), a run on its own validation split, a
     submission on the one dataset `datasets` names; learned models on `compute`."""
     if candidate.method is not None:
-        chosen = datasets or [*spec.default_datasets, *(d for d in dataroots if d not in spec.default_datasets)]
+        chosen = spec.chosen_datasets(datasets, dataroots)
         unused = sorted((set(dataroots) | set(splits)) - set(chosen))
         if unused:
             raise BenchError(f"--dataroot/--split name {', '.join(unused)}, which --datasets leaves out")

@@ -6,7 +6,7 @@ columns are rates, the tolerance floors, and the seed statistics.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
@@ -91,6 +91,13 @@ class TableSpec:
         """A primary metric that is not one of the table's columns is a spec bug."""
         if self.primary not in {c for c, _ in self.metrics}:
             raise ValueError(f"{self.name}: primary metric {self.primary!r} is not one of its columns")
+
+    def chosen_datasets(self, datasets: Sequence[str] | None, dataroots: Mapping[str, object]) -> list[str]:
+        """The blocks a run of the table computes: `datasets` when given, else the default
+        ones followed by any other dataset `dataroots` gives real data for."""
+        if datasets:
+            return list(datasets)
+        return [*self.default_datasets, *(d for d in dataroots if d not in self.default_datasets)]
 
 
 def _eps(value: float) -> Row:
