@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import fcntl
 import json
 import os
 import re
@@ -33,6 +32,7 @@ from typing import Any, Final
 
 from bench.cli.options import float_in, run_store_path
 from bench.core.atomic import HOST, sweep_dead_temporaries
+from bench.core.locks import try_lock
 from bench.core.outputs import MARKER_NAME, read_marker
 from bench.core.sample_cache import cache_root
 from bench.inputs.shared_features import features_root, lock_path
@@ -191,16 +191,8 @@ def _free_lock(folder: Path) -> Iterator[bool]:
     if not path.exists():
         yield True
         return
-    with path.open("a") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            yield False
-            return
-        try:
-            yield True
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+    with try_lock(path) as held:
+        yield held
 
 
 def _dead_temporary(entry: Entry) -> bool:
